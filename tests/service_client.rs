@@ -119,6 +119,7 @@ async fn submit(State(s): State<Shared>, headers: HeaderMap, body: Bytes) -> Res
         progress: 0.0,
         hypervolume: None,
         objective_names,
+        best_objectives: Vec::new(),
         failure: None,
         created_at_ms: 0,
         updated_at_ms: 0,

@@ -2,7 +2,10 @@
 //! PostgreSQL: the same ZDT1 job gives a bit-identical final front (the
 //! `apex job front ID --csv` text) whether one worker or four evaluate it,
 //! when a worker is `kill -9`ed while it holds a lease, and when the
-//! coordinator is `kill -9`ed mid-job and restarted on the same database.
+//! coordinator is `kill -9`ed mid-job and restarted on the same database;
+//! and on PostgreSQL with two coordinators sharing the database and the
+//! workers split between them (each generation advanced once, no candidate
+//! evaluated twice).
 //!
 //! PostgreSQL: a fresh database per test on `APEX_TEST_POSTGRES_URL`
 //! (default `postgres://postgres@127.0.0.1:5432/test`), created and dropped
@@ -180,6 +183,8 @@ struct Fleet {
     // Fields drop in order: the processes go before the database.
     workers: Vec<Proc>,
     coordinator: Option<Proc>,
+    /// A second coordinator on the same database (two-coordinator runs).
+    second: Option<(Proc, u16)>,
     db: TestDb,
     dir: tempfile::TempDir,
     logs: Vec<(String, PathBuf)>,
@@ -196,6 +201,7 @@ impl Fleet {
         let mut fleet = Fleet {
             workers: Vec::new(),
             coordinator: None,
+            second: None,
             db,
             dir: tempfile::tempdir().expect("temp dir"),
             logs: Vec::new(),
@@ -264,13 +270,27 @@ impl Fleet {
     /// Starts `apex serve` on the fleet's port and database; returns once it listens.
     fn start_coordinator(&mut self) {
         assert!(self.coordinator.is_none());
+        let proc = self.launch_coordinator(self.port);
+        self.coordinator = Some(proc);
+    }
+
+    /// Starts a second `apex serve` on the same database, on a port of its own.
+    fn start_second_coordinator(&mut self) -> String {
+        let port = free_port();
+        let proc = self.launch_coordinator(port);
+        self.second = Some((proc, port));
+        format!("http://127.0.0.1:{port}")
+    }
+
+    /// `apex serve` on `port` and the fleet's database, once it listens.
+    fn launch_coordinator(&mut self, port: u16) -> Proc {
         let n = self
             .logs
             .iter()
             .filter(|(n, _)| n.starts_with("coordinator"))
             .count()
             + 1;
-        let bind = format!("127.0.0.1:{}", self.port);
+        let bind = format!("127.0.0.1:{port}");
         let db = self.db.url.clone();
         let mut proc = self.spawn(
             &format!("coordinator-{n}"),
@@ -288,15 +308,15 @@ impl Fleet {
             &[("APEX_ADMIN_TOKEN", ADMIN)],
         );
         let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
             if let Some(status) = proc.exited() {
-                self.coordinator = Some(proc);
+                drop(proc);
                 self.fail(&format!(
                     "the coordinator exited before listening: {status}"
                 ));
             }
             if start.elapsed() > Duration::from_secs(30) {
-                self.coordinator = Some(proc);
+                drop(proc);
                 self.fail("the coordinator does not listen after 30 s");
             }
             std::thread::sleep(Duration::from_millis(25));
@@ -306,12 +326,12 @@ impl Fleet {
         // the other one answers. Say so plainly rather than talk to a stranger.
         std::thread::sleep(Duration::from_millis(200));
         if let Some(status) = proc.exited() {
-            self.coordinator = Some(proc);
+            drop(proc);
             self.fail(&format!(
                 "the coordinator exited after its port answered (port taken by another process?): {status}"
             ));
         }
-        self.coordinator = Some(proc);
+        proc
     }
 
     fn kill9_coordinator(&mut self) {
@@ -321,8 +341,13 @@ impl Fleet {
     }
 
     fn spawn_worker(&mut self) -> Proc {
-        let name = format!("worker-{}", self.logs.len());
         let url = self.url.clone();
+        self.spawn_worker_at(&url)
+    }
+
+    fn spawn_worker_at(&mut self, url: &str) -> Proc {
+        let name = format!("worker-{}", self.logs.len());
+        let url = url.to_owned();
         let token = self.worker_token.clone();
         self.spawn(
             &name,
@@ -485,6 +510,73 @@ impl Fleet {
     }
 }
 
+/// What a worker says of its work when it stops.
+#[derive(Debug, Default, Clone, Copy)]
+struct WorkerTally {
+    evaluations: u64,
+    accepted: u64,
+    refused: u64,
+}
+
+impl Fleet {
+    /// Stops every worker with SIGTERM and adds up the tallies they print
+    /// ("worker stopped: L leases, E evaluations, A results accepted, R
+    /// reports refused, …").
+    fn stop_workers_and_tally(&mut self) -> WorkerTally {
+        for w in &self.workers {
+            w.signal("TERM");
+        }
+        let start = Instant::now();
+        for w in &mut self.workers {
+            while w.exited().is_none() {
+                if start.elapsed() > Duration::from_secs(30) {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        let mut total = WorkerTally::default();
+        let mut found = 0;
+        for (name, path) in &self.logs {
+            if !name.starts_with("worker") {
+                continue;
+            }
+            let text = std::fs::read_to_string(path).unwrap_or_default();
+            let Some(line) = text.lines().find(|l| l.starts_with("worker stopped:")) else {
+                continue;
+            };
+            found += 1;
+            let number_before = |what: &str| -> u64 {
+                line.split(',')
+                    .find(|part| part.trim_end().ends_with(what))
+                    .and_then(|part| part.split_whitespace().rev().nth(what.split(' ').count()))
+                    .and_then(|n| n.parse().ok())
+                    .unwrap_or(0)
+            };
+            total.evaluations += number_before("evaluations");
+            total.accepted += number_before("results accepted");
+            total.refused += number_before("reports refused");
+        }
+        if found != self.workers.len() {
+            self.fail(&format!(
+                "{found} of {} workers printed their tally on SIGTERM",
+                self.workers.len()
+            ));
+        }
+        total
+    }
+
+    /// The job's history (`GET /api/v1/jobs/{id}/history`).
+    fn history(&self, id: &str) -> serde_json::Value {
+        let answer = self
+            .http_get(&format!("/api/v1/jobs/{id}/history"), Some(&self.submitter))
+            .unwrap_or_default();
+        let body = answer.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+        serde_json::from_str(body)
+            .unwrap_or_else(|e| self.fail(&format!("GET history: {e}: {answer}")))
+    }
+}
+
 fn last_line(s: &str) -> String {
     s.lines().last().unwrap_or_default().trim().to_string()
 }
@@ -497,6 +589,8 @@ enum Scenario {
     FourWorkers,
     WorkerKilled,
     CoordinatorKilled,
+    /// Two coordinators on one database, two workers at each.
+    TwoCoordinators,
 }
 
 /// Runs the ZDT1 job through a fresh fleet on a fresh database; answers its
@@ -518,6 +612,14 @@ fn run_zdt1(engine: Engine, scenario: Scenario) -> Option<String> {
     }
     let id = fleet.submit(ZDT1_JOB);
     match scenario {
+        Scenario::TwoCoordinators => {
+            let a = fleet.url.clone();
+            let b = fleet.start_second_coordinator();
+            for url in [&a, &b, &a, &b] {
+                let w = fleet.spawn_worker_at(url);
+                fleet.workers.push(w);
+            }
+        }
         Scenario::OneWorker => fleet.add_workers(1),
         Scenario::FourWorkers => {}
         Scenario::WorkerKilled => kill_a_worker_holding_a_lease(&mut fleet, &id),
@@ -563,6 +665,9 @@ fn run_zdt1(engine: Engine, scenario: Scenario) -> Option<String> {
             dead.0, dead.1
         ));
     }
+    if let Scenario::TwoCoordinators = scenario {
+        check_two_coordinators(&mut fleet, &id, &job);
+    }
     if let Scenario::FourWorkers = scenario {
         let n = fleet.contributing_workers();
         if n < 2 {
@@ -581,6 +686,42 @@ fn run_zdt1(engine: Engine, scenario: Scenario) -> Option<String> {
         began.elapsed().as_secs_f64()
     );
     Some(csv)
+}
+
+/// Two coordinators shared the work: each generation was advanced once
+/// (one history row per generation, in order, and exactly the budget told),
+/// no candidate was evaluated under two live leases (every evaluation any
+/// worker made was accepted, none refused, and they add up to the job's
+/// evaluations), and both coordinators' workers contributed.
+fn check_two_coordinators(fleet: &mut Fleet, id: &str, job: &serde_json::Value) {
+    let history = fleet.history(id);
+    let generations: Vec<u64> = history
+        .as_array()
+        .map(|rows| {
+            rows.iter()
+                .filter_map(|r| r["generation"].as_u64())
+                .collect()
+        })
+        .unwrap_or_default();
+    let expected: Vec<u64> = (1..=15).collect();
+    let starts_at_zero: Vec<u64> = (0..=15).collect();
+    if generations != expected && generations != starts_at_zero {
+        fleet.fail(&format!(
+            "history generations are not each advanced once: {generations:?}"
+        ));
+    }
+    let n = fleet.contributing_workers();
+    if n < 2 {
+        fleet.fail(&format!("only {n} of the four workers evaluated anything"));
+    }
+    let tally = fleet.stop_workers_and_tally();
+    let told = job["evaluations"].as_u64().unwrap_or(0);
+    if tally.refused != 0 || tally.evaluations != tally.accepted || tally.accepted != told {
+        fleet.fail(&format!(
+            "a candidate was evaluated twice or lost: {tally:?}, the job told {told}"
+        ));
+    }
+    eprintln!("two coordinators: {n} workers contributed, {tally:?}, history {generations:?}");
 }
 
 /// The only worker is frozen (SIGSTOP) until the coordinator shows a leased
@@ -706,6 +847,11 @@ fleet_tests!(
     postgres_a_worker_killed_holding_a_lease_changes_nothing,
     postgres_a_coordinator_killed_and_restarted_changes_nothing
 );
+
+#[test]
+fn postgres_two_coordinators_give_the_one_worker_front() {
+    assert_same_front(Engine::Postgres, Scenario::TwoCoordinators);
+}
 
 #[test]
 fn sqlite_and_postgres_give_the_same_front() {

@@ -1,6 +1,7 @@
 //! Bearer tokens. The store keeps only their SHA-256; the admin token of
 //! `APEX_ADMIN_TOKEN` is compared in the process and stands for the built-in
-//! `admin` team.
+//! `admin` team; so is the fleet-wide worker token of `APEX_WORKER_TOKEN`
+//! (role `worker` of the admin team).
 
 use apex_proto::Role;
 use apex_store::TeamId;
@@ -121,6 +122,15 @@ impl FromRequestParts<AppState> for Caller {
                     team: state.admin_team,
                     role: Role::Admin,
                     super_admin: true,
+                });
+            }
+        }
+        if let Some(worker) = &state.config.worker_token {
+            if constant_time_eq(worker.as_bytes(), secret.as_bytes()) {
+                return Ok(Caller {
+                    team: state.admin_team,
+                    role: Role::Worker,
+                    super_admin: false,
                 });
             }
         }

@@ -12,6 +12,10 @@ pub struct Config {
     pub bind: String,
     /// The admin token (`APEX_ADMIN_TOKEN`); `None`: no built-in admin.
     pub admin_token: Option<String>,
+    /// A fleet-wide worker token (`APEX_WORKER_TOKEN`): role `worker` of the
+    /// admin team, so it serves every team's jobs. Lets a deployment hand
+    /// workers a secret without an `apex token create` round trip.
+    pub worker_token: Option<String>,
     /// How long a lease lasts unless a heartbeat extends it.
     pub lease_duration: Duration,
     /// How often workers are asked to heartbeat.
@@ -26,6 +30,7 @@ impl Default for Config {
             database_url: "sqlite://apex.db?mode=rwc".into(),
             bind: "127.0.0.1:8080".into(),
             admin_token: None,
+            worker_token: None,
             lease_duration: Duration::from_secs(60),
             heartbeat_interval: Duration::from_secs(10),
             driver_tick: Duration::from_millis(150),

@@ -40,6 +40,11 @@ pub struct ProblemCache {
 }
 
 impl ProblemCache {
+    /// The job's problem if it is built already (no database read needed).
+    pub fn cached(&self, job: JobId) -> Option<BuiltProblem> {
+        self.inner.lock().ok().and_then(|m| m.get(&job).cloned())
+    }
+
     /// The job's problem, built on a blocking thread on first use.
     pub async fn get(&self, job: JobId, spec: &Value) -> Result<BuiltProblem, String> {
         if let Some(p) = self.inner.lock().ok().and_then(|m| m.get(&job).cloned()) {

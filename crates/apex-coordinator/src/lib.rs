@@ -22,6 +22,7 @@ pub mod driver;
 mod error;
 mod extract;
 pub mod openapi;
+mod plots;
 mod routes;
 mod startup;
 mod state;

@@ -3,7 +3,7 @@
 use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
-use apex_opt::{Evaluation, Nsga2};
+use apex_opt::Evaluation;
 use apex_proto::{
     EvaluationView, FrontPoint, FrontView, GenerationView, Heartbeat, HeartbeatAck, JobStatus,
     JobSubmission, JobView, LeaseGrant, LeaseItem, LeaseRequest, ProblemRef, ProgressEvent,
@@ -27,11 +27,11 @@ use crate::submission::{job_view, store_status, BuiltProblem, ValidJob};
 
 // ---- jobs ---------------------------------------------------------------
 
-fn job_id(text: &str) -> ApiResult<JobId> {
+pub(crate) fn job_id(text: &str) -> ApiResult<JobId> {
     parse_id("job", text).map(JobId)
 }
 
-async fn team_job(state: &AppState, caller: &Caller, id: &str) -> ApiResult<Job> {
+pub(crate) async fn team_job(state: &AppState, caller: &Caller, id: &str) -> ApiResult<Job> {
     Ok(state.store.get_job(caller.team, job_id(id)?).await?)
 }
 
@@ -173,7 +173,7 @@ pub async fn resume_job(
     act(state, caller, id, JobAction::Resume).await
 }
 
-async fn problem_of(state: &AppState, job: &Job) -> ApiResult<BuiltProblem> {
+pub(crate) async fn problem_of(state: &AppState, job: &Job) -> ApiResult<BuiltProblem> {
     state
         .problems
         .get(job.id, &job.problem_spec)
@@ -233,70 +233,42 @@ pub async fn job_history(
     ))
 }
 
-/// What the coordinator knows of one candidate. The store has no read of a
-/// single candidate, so this looks in the optimiser state (the current
-/// generation and the population), in the stored fronts, and in the results of
-/// the candidate's generation once it is complete.
-async fn find_candidate(state: &AppState, job: &Job, candidate: u64) -> ApiResult<EvaluationView> {
-    let optimiser: Nsga2 = serde_json::from_str(&job.state)
-        .map_err(|e| ApiError::internal(&format!("job {}: state: {e}", job.id)))?;
-    let population = optimiser.settings().population.max(1) as u64;
-    let generation = candidate / population;
-    let current = u64::try_from(job.generation).unwrap_or(0);
-    let not_found = || ApiError::not_found(&format!("candidate {candidate}"));
-    if generation > current
-        || (generation == current
-            && job.status == apex_store::JobStatus::Completed
-            && candidate >= population * (current + 1))
-    {
-        return Err(not_found());
-    }
-    let mut x: Option<Vec<f64>> = None;
-    let mut evaluation: Option<Evaluation> = None;
-    if generation == current && job.status != apex_store::JobStatus::Completed {
-        x = optimiser
-            .ask()
-            .into_iter()
-            .find(|c| c.id == candidate)
-            .map(|c| c.x);
-    }
-    if x.is_none() {
-        if let Some(i) = optimiser.population().iter().find(|i| i.id == candidate) {
-            x = Some(i.x.clone());
-            evaluation = Some(i.evaluation.clone());
-        }
-    }
-    if x.is_none() {
-        for row in state.store.history(job.team_id, job.id).await?.iter().rev() {
-            if let Ok(points) = serde_json::from_value::<Vec<FrontPoint>>(row.front.clone()) {
-                if let Some(p) = points.into_iter().find(|p| p.candidate_id == candidate) {
-                    x = Some(p.x);
-                    break;
-                }
-            }
-        }
-    }
-    let results = state
+/// One candidate of the job: its decision vector, where it is (pending,
+/// leased, done) and its evaluation once reported.
+pub(crate) async fn find_candidate(
+    state: &AppState,
+    job: &Job,
+    candidate: u64,
+) -> ApiResult<EvaluationView> {
+    // Candidates stay in the store for the job's life, each with its
+    // decision vector and, once evaluated, its result: one lookup.
+    let record = state
         .store
-        .generation_results(job.id, i64::try_from(generation).unwrap_or(i64::MAX))
-        .await?;
-    let done = results.is_some();
-    if let Some(results) = results {
-        if let Some((_, r)) = results.into_iter().find(|(id, _)| *id == candidate) {
-            evaluation = serde_json::from_value(r).ok().or(evaluation);
-        } else if x.is_none() {
-            return Err(not_found());
-        }
-    }
+        .candidate(job.id, candidate)
+        .await?
+        .ok_or_else(|| ApiError::not_found(&format!("candidate {candidate}")))?;
+    let x: Vec<f64> = serde_json::from_value(record.x).map_err(|e| {
+        ApiError::internal(&format!("job {} candidate {candidate}: x: {e}", job.id))
+    })?;
+    let evaluation: Option<Evaluation> = record
+        .result
+        .map(serde_json::from_value)
+        .transpose()
+        .map_err(|e| {
+            ApiError::internal(&format!(
+                "job {} candidate {candidate}: result: {e}",
+                job.id
+            ))
+        })?;
     Ok(EvaluationView {
         job_id: job.id.0,
         candidate_id: candidate,
-        generation,
-        x: x.unwrap_or_default(),
-        status: if done || evaluation.is_some() {
-            "done"
-        } else {
-            "pending"
+        generation: u64::try_from(record.generation).unwrap_or(0),
+        x,
+        status: match record.status {
+            apex_store::CandidateStatus::Pending => "pending",
+            apex_store::CandidateStatus::Leased => "leased",
+            apex_store::CandidateStatus::Done => "done",
         }
         .into(),
         evaluation,
@@ -507,6 +479,9 @@ pub async fn lease(
         ));
     }
     let problems = worker_problems(&state, worker).await?;
+    // A team's own worker tokens serve only that team's jobs; the admin
+    // team's (and `APEX_WORKER_TOKEN`, the fleet-wide one) serve every team.
+    let team = (caller.team != state.admin_team).then_some(caller.team);
     let deadline = Instant::now() + Duration::from_millis(req.wait_ms);
     let mut shutdown = state.shutdown.clone();
     loop {
@@ -517,8 +492,9 @@ pub async fn lease(
         notified.as_mut().enable();
         let lease = state
             .store
-            .lease_batch(
+            .lease_batch_for(
                 worker,
+                team,
                 req.max_candidates as usize,
                 state.config.lease_ms(),
                 &problems,
@@ -611,14 +587,21 @@ pub async fn report(
         let shape = match shapes.iter().find(|s| s.0 == r.job_id) {
             Some(s) => *s,
             None => {
-                let job = match state.store.load_job(JobId(r.job_id)).await {
-                    Ok(j) => j,
-                    Err(StoreError::NotFound { .. }) => {
-                        return Err(StoreError::LeaseNotHeld.into());
+                // The built problem is cached by job; only a cold cache reads
+                // the job row (whose optimiser state is large).
+                let p = match state.problems.cached(JobId(r.job_id)) {
+                    Some(p) => p,
+                    None => {
+                        let job = match state.store.load_job(JobId(r.job_id)).await {
+                            Ok(j) => j,
+                            Err(StoreError::NotFound { .. }) => {
+                                return Err(StoreError::LeaseNotHeld.into());
+                            }
+                            Err(e) => return Err(e.into()),
+                        };
+                        problem_of(&state, &job).await?
                     }
-                    Err(e) => return Err(e.into()),
                 };
-                let p = problem_of(&state, &job).await?;
                 let spec = p.problem().spec();
                 let s = (r.job_id, spec.n_objectives(), spec.n_metrics());
                 shapes.push(s);
@@ -676,6 +659,18 @@ pub async fn release(
     Ok(Json(ReleaseAck { released }))
 }
 
+/// A worker's average rate between registering and its last heartbeat or
+/// report (the store keeps counts, not a time series); 0 before a second has
+/// passed.
+fn evaluations_per_s(evaluations: i64, registered_ms: i64, last_seen_ms: i64) -> f64 {
+    let seconds = (last_seen_ms.saturating_sub(registered_ms)) as f64 / 1000.0;
+    if seconds >= 1.0 {
+        evaluations.max(0) as f64 / seconds
+    } else {
+        0.0
+    }
+}
+
 pub async fn list_workers(
     State(state): State<AppState>,
     caller: Caller,
@@ -695,6 +690,11 @@ pub async fn list_workers(
                 threads: u32::try_from(w.threads).unwrap_or(0),
                 alive: w.alive,
                 evaluations: u64::try_from(w.evaluations).unwrap_or(0),
+                evaluations_per_s: evaluations_per_s(
+                    w.evaluations,
+                    w.registered_at,
+                    w.last_seen_at,
+                ),
                 last_seen_ms: w.last_seen_at,
             })
             .collect(),

@@ -15,6 +15,7 @@ use tower_http::trace::TraceLayer;
 use crate::auth::ADMIN_TEAM;
 use crate::config::Config;
 use crate::driver::{self, DriverHandles, ProblemCache};
+use crate::plots;
 use crate::routes;
 use crate::state::AppState;
 
@@ -52,6 +53,27 @@ pub fn router(state: AppState) -> Router {
             get(routes::job_timeseries),
         )
         .route("/jobs/{id}/events", get(routes::job_events))
+        .route("/jobs/{id}/plots/front.svg", get(plots::front_svg))
+        .route(
+            "/jobs/{id}/plots/hypervolume.svg",
+            get(plots::hypervolume_svg),
+        )
+        .route(
+            "/jobs/{id}/solutions/{candidate}/plots/track_map.svg",
+            get(plots::track_map_svg),
+        )
+        .route(
+            "/jobs/{id}/solutions/{candidate}/plots/time_histories.svg",
+            get(plots::time_histories_svg),
+        )
+        .route(
+            "/jobs/{id}/solutions/{candidate}/plots/gg_diagram.svg",
+            get(plots::gg_diagram_svg),
+        )
+        .route(
+            "/jobs/{id}/solutions/{candidate}/variables",
+            get(plots::solution_variables),
+        )
         .route(
             "/workers",
             post(routes::register_worker).get(routes::list_workers),
@@ -62,8 +84,12 @@ pub fn router(state: AppState) -> Router {
         .route("/leases/{id}/release", post(routes::release))
         .route("/tokens", post(routes::create_token))
         .layer(axum::middleware::from_fn(run_to_completion));
+    // The dashboard's page and assets: static, no state; the API and the
+    // operational routes below are matched first, and anything else still
+    // gets the problem+json 404.
     Router::new()
         .nest("/api/v1", v1)
+        .merge(apex_dashboard::router())
         .route("/healthz", get(routes::healthz))
         .route("/readyz", get(routes::readyz))
         .route("/metrics", get(routes::metrics))
@@ -146,6 +172,7 @@ impl Application {
             shutdown: shutdown_rx,
             workers: Arc::new(Mutex::new(HashMap::new())),
             rate: Arc::new(Mutex::new(None)),
+            figures: Default::default(),
         };
         Ok(Application {
             port,

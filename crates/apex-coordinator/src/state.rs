@@ -26,4 +26,6 @@ pub struct AppState {
     pub workers: Arc<Mutex<HashMap<WorkerId, Vec<String>>>>,
     /// Last sample of the evaluation counter, for evaluations per second.
     pub rate: Arc<Mutex<Option<(Instant, u64, f64)>>>,
+    /// Simulated traces of the dashboard's solution figures.
+    pub figures: crate::plots::FigureCache,
 }

@@ -275,6 +275,33 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
 }
 
 /// A job as the API shows it.
+/// The lowest value of each objective over the feasible members of the
+/// optimiser's population (elitist: they are the best found so far). Read off
+/// the job's stored state, so the jobs list needs no history query; a state
+/// that does not parse (or an empty population) gives an empty list.
+fn best_objectives(job: &Job, n_objectives: usize) -> Vec<f64> {
+    let Ok(optimiser) = serde_json::from_str::<apex_opt::Nsga2>(&job.state) else {
+        return Vec::new();
+    };
+    let feasible: Vec<&[f64]> = optimiser
+        .population()
+        .iter()
+        .filter(|i| i.is_feasible())
+        .map(|i| i.objectives())
+        .collect();
+    if feasible.is_empty() {
+        return Vec::new();
+    }
+    (0..n_objectives)
+        .map(|k| {
+            feasible
+                .iter()
+                .filter_map(|o| o.get(k).copied())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect()
+}
+
 pub fn job_view(job: &Job) -> Result<JobView, ApiError> {
     let budget = budget_of(job)?;
     let problem: ProblemRef = serde_json::from_value(job.problem_spec.clone())
@@ -301,6 +328,7 @@ pub fn job_view(job: &Job) -> Result<JobView, ApiError> {
         budget_evaluations: budget.budget_evaluations,
         progress,
         hypervolume: job.hypervolume,
+        best_objectives: best_objectives(job, budget.objective_names.len()),
         objective_names: budget.objective_names,
         failure: job.failure_reason.clone(),
         created_at_ms: job.created_at,

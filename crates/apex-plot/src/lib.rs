@@ -256,6 +256,22 @@ pub fn scatter_with(
     xy::xy_chart(opts, title, x_label, y_label, series, xy::Kind::Scatter)
 }
 
+/// Where the points of a figure landed: per series, per point, `(x, y)` in the SVG's user
+/// units (the coordinates of its `viewBox`), `None` for a non-finite point.
+pub type PointPositions = Vec<Vec<Option<(f64, f64)>>>;
+
+/// [`scatter_with`] that also tells where each point was drawn, so a caller can lay
+/// clickable elements over the points (the dashboard's front: one hotspot per solution).
+pub fn scatter_located(
+    opts: &PlotOptions,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<(String, PointPositions), PlotError> {
+    xy::xy_chart_located(opts, title, x_label, y_label, series, xy::Kind::Scatter)
+}
+
 /// A simple x–y line chart (e.g. hypervolume against generation); the x axis is tight to
 /// the data unless a series has markers. Default size 900×600.
 pub fn line_chart(

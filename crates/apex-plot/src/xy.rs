@@ -34,6 +34,20 @@ pub(crate) fn xy_chart(
     series: &[Series],
     kind: Kind,
 ) -> Result<String, PlotError> {
+    xy_chart_located(opts, title, x_label, y_label, series, kind).map(|(svg, _)| svg)
+}
+
+/// [`xy_chart`] that also returns where each point of each series landed, in the
+/// SVG's user units (its `viewBox`); `None` for a non-finite point.
+pub(crate) fn xy_chart_located(
+    opts: &PlotOptions,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    kind: Kind,
+) -> Result<(String, crate::PointPositions), PlotError> {
+    let mut positions: crate::PointPositions = Vec::new();
     let size = opts.size.unwrap_or(DEFAULT_SIZE);
     render_svg(size, |root| {
         let top = draw_title(root, title)?;
@@ -68,6 +82,20 @@ pub(crate) fn xy_chart(
         };
         let chart = build_chart(root, &cb, &x, &y)?;
         let rect = plot_rect(&chart);
+        positions = series
+            .iter()
+            .map(|s| {
+                s.points
+                    .iter()
+                    .map(|p| {
+                        (p.0.is_finite() && p.1.is_finite()).then(|| {
+                            let (px, py) = to_px(&chart, p);
+                            (f64::from(px), f64::from(py))
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
         let mut obstacles = Vec::new();
         let pens = draw_all_series(root, &chart, series, |_| 1.0, &mut obstacles)?;
         if b.is_empty() {
@@ -78,4 +106,42 @@ pub(crate) fn xy_chart(
         draw_legend_in(root, rect, &entries, &obstacles)?;
         Ok(())
     })
+    .map(|svg| (svg, positions))
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::{scatter_located, PlotOptions, Series};
+
+    #[test]
+    fn located_points_follow_the_data_inside_the_view_box() {
+        let pts = vec![(0.9, 1.1), (1.0, 1.0), (f64::NAN, 1.0), (1.1, 0.9)];
+        let (svg, pos) = scatter_located(
+            &PlotOptions::default(),
+            "front",
+            "w1 [-]",
+            "w2 [-]",
+            &[Series::markers("front", pts)],
+        )
+        .expect("svg");
+        assert!(svg.starts_with("<svg"));
+        let view: Vec<f64> = svg
+            .split("viewBox=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .expect("viewBox")
+            .split_whitespace()
+            .map(|v| v.parse().expect("number"))
+            .collect();
+        let p = &pos[0];
+        assert_eq!(p.len(), 4);
+        assert!(p[2].is_none(), "a NaN point has no position");
+        let (a, b, d) = (p[0].unwrap(), p[1].unwrap(), p[3].unwrap());
+        // x grows to the right, y grows upwards in data and downwards on screen.
+        assert!(a.0 < b.0 && b.0 < d.0, "{p:?}");
+        assert!(a.1 < b.1 && b.1 < d.1, "{p:?}");
+        for (x, y) in [a, b, d] {
+            assert!(x > view[0] && x < view[0] + view[2] && y > view[1] && y < view[1] + view[3]);
+        }
+    }
 }

@@ -19,6 +19,10 @@
 //! | GET | `/jobs/{id}/evaluations/{candidate}` | → [`EvaluationView`] | viewer+ |
 //! | GET | `/jobs/{id}/solutions/{candidate}/timeseries` | → CSV (re-simulated) | viewer+ |
 //! | GET | `/jobs/{id}/events` | → SSE stream of [`ProgressEvent`] | viewer+ |
+//! | GET | `/jobs/{id}/plots/front.svg` | → SVG: the front (corner: w1–w2, baseline at (1, 1)), one `circle.hotspot[data-candidate]` per point | viewer+ |
+//! | GET | `/jobs/{id}/plots/hypervolume.svg` | → SVG: hypervolume and feasible share against generation | viewer+ |
+//! | GET | `/jobs/{id}/solutions/{candidate}/plots/track_map.svg`, `time_histories.svg`, `gg_diagram.svg` | → SVG: the solution re-simulated against the baseline (corner only) | viewer+ |
+//! | GET | `/jobs/{id}/solutions/{candidate}/variables` | → `Vec<`[`VariableRow`]`>` | viewer+ |
 //! | POST | `/workers` | [`WorkerRegistration`] → [`WorkerRegistered`] | worker |
 //! | POST | `/workers/{id}/lease` | [`LeaseRequest`] → [`LeaseGrant`] (200) or 204 after the wait | worker |
 //! | POST | `/workers/{id}/heartbeat` | [`Heartbeat`] → [`HeartbeatAck`] | worker |
@@ -150,6 +154,11 @@ pub struct JobView {
     /// Hypervolume of the current front against the problem's reference point.
     pub hypervolume: Option<f64>,
     pub objective_names: Vec<String>,
+    /// The best value of each objective over the feasible solutions of the
+    /// current population (for the corner: the lowest w1 and the lowest w2,
+    /// possibly of two different solutions); empty until one is known.
+    #[serde(default)]
+    pub best_objectives: Vec<f64>,
     pub failure: Option<String>,
     /// Milliseconds since the Unix epoch.
     pub created_at_ms: i64,
@@ -319,7 +328,24 @@ pub struct WorkerView {
     pub threads: u32,
     pub alive: bool,
     pub evaluations: u64,
+    /// Average accepted results per second between registering and last seen.
+    #[serde(default)]
+    pub evaluations_per_s: f64,
     pub last_seen_ms: i64,
+}
+
+/// One row of `GET /jobs/{id}/solutions/{candidate}/variables`: a decision
+/// variable of the solution beside the baseline's value and the bounds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VariableRow {
+    pub name: String,
+    /// Unit of the value (`""` when dimensionless or unknown).
+    pub unit: String,
+    pub value: f64,
+    /// The baseline driver's value (corner only).
+    pub baseline: Option<f64>,
+    pub lower: f64,
+    pub upper: f64,
 }
 
 /// Token roles.

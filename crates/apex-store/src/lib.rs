@@ -437,6 +437,17 @@ impl Store {
         dispatch!(self.advance_generation(job, advance, now))
     }
 
+    /// One candidate of a job (any generation: candidates are kept for the
+    /// job's life); `None` when the job has no such candidate. Not team
+    /// scoped: the caller has already found the job in its team.
+    pub async fn candidate(
+        &self,
+        job: JobId,
+        candidate_id: u64,
+    ) -> Result<Option<CandidateRecord>> {
+        dispatch!(self.candidate(job, candidate_id))
+    }
+
     /// The job's history, oldest generation first.
     pub async fn history(&self, team: TeamId, job: JobId) -> Result<Vec<GenerationRecord>> {
         dispatch!(self.history(team, job))
@@ -460,7 +471,22 @@ impl Store {
         problems: &[String],
         now: i64,
     ) -> Result<Option<Lease>> {
-        dispatch!(self.lease_batch(worker, max_n, lease_ms, problems, now))
+        self.lease_batch_for(worker, None, max_n, lease_ms, problems, now)
+            .await
+    }
+
+    /// [`Store::lease_batch`] limited to the jobs of one team (`Some`), or
+    /// of every team (`None`): a team's own workers serve only its jobs.
+    pub async fn lease_batch_for(
+        &self,
+        worker: WorkerId,
+        team: Option<TeamId>,
+        max_n: usize,
+        lease_ms: i64,
+        problems: &[String],
+        now: i64,
+    ) -> Result<Option<Lease>> {
+        dispatch!(self.lease_batch(worker, team, max_n, lease_ms, problems, now))
     }
 
     /// Moves the lease's deadline to `now + lease_ms` (never earlier than it

@@ -372,8 +372,8 @@ impl PgStore {
         let mut tx = self.begin().await?;
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-             seed, budget, status, state, generation, created_at, updated_at) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10, 0, $11, $11)",
+             seed, budget, status, generation, created_at, updated_at) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', 0, $10, $10)",
         )
         .bind(job_id.0)
         .bind(team.0)
@@ -384,7 +384,6 @@ impl PgStore {
         .bind(&encoded.algorithm)
         .bind(job.seed)
         .bind(&encoded.budget)
-        .bind(&job.state)
         .bind(now)
         .execute(&mut *tx)
         .await
@@ -397,6 +396,11 @@ impl PgStore {
                 || StoreError::NotFound { what: "team" },
             )
         })?;
+        sqlx::query("INSERT INTO job_states (job_id, state) VALUES ($1, $2)")
+            .bind(job_id.0)
+            .bind(&job.state)
+            .execute(&mut *tx)
+            .await?;
         insert_candidates(&mut tx, job_id, 0, &rows).await?;
         let cached = resolve_from_cache(&mut tx, job_id, 0, now).await?;
         tx.commit().await?;
@@ -408,7 +412,7 @@ impl PgStore {
 
     pub(crate) async fn get_job(&self, team: Option<TeamId>, job: JobId) -> Result<Job> {
         let sql = format!(
-            "SELECT {JOB_COLUMNS} FROM jobs \
+            "SELECT {JOB_COLUMNS} FROM jobs JOIN job_states ON job_id = id \
              WHERE id = $1 AND ($2::uuid IS NULL OR team_id = $2::uuid)"
         );
         let row: Option<JobRow> = sqlx::query_as(&sql)
@@ -478,6 +482,37 @@ impl PgStore {
     }
 
     // ---- candidates and generations ----------------------------------------
+
+    pub(crate) async fn candidate(
+        &self,
+        job: JobId,
+        candidate_id: u64,
+    ) -> Result<Option<CandidateRecord>> {
+        let Ok(id) = i64::try_from(candidate_id) else {
+            return Ok(None);
+        };
+        let row: Option<(i64, String, String, Option<String>)> = sqlx::query_as(
+            "SELECT generation, x, status, result FROM candidates \
+             WHERE job_id = $1 AND candidate_id = $2",
+        )
+        .bind(job.0)
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(|(generation, x, status, result)| {
+            Ok(CandidateRecord {
+                job_id: job,
+                candidate_id,
+                generation,
+                x: parse_json("candidates.x", &x)?,
+                status: CandidateStatus::parse(&status)?,
+                result: result
+                    .map(|r| parse_json("candidates.result", &r))
+                    .transpose()?,
+            })
+        })
+        .transpose()
+    }
 
     pub(crate) async fn generation_results(
         &self,
@@ -613,11 +648,10 @@ impl PgStore {
             generation + 1
         };
         let swapped = sqlx::query(
-            "UPDATE jobs SET state = $1, generation = $2, version = version + 1, status = $3, \
-             hypervolume = $4, updated_at = $5 \
-             WHERE id = $6 AND version = $7 AND generation = $8",
+            "UPDATE jobs SET generation = $1, version = version + 1, status = $2, \
+             hypervolume = $3, updated_at = $4 \
+             WHERE id = $5 AND version = $6 AND generation = $7",
         )
-        .bind(&advance.state)
         .bind(next_generation)
         .bind(status.as_str())
         .bind(advance.stats.hypervolume)
@@ -632,6 +666,13 @@ impl PgStore {
                 what: format!("job {job} changed during the advance"),
             });
         }
+        // In the same transaction as the version swap above: the state and
+        // the version move together or not at all.
+        sqlx::query("UPDATE job_states SET state = $1 WHERE job_id = $2")
+            .bind(&advance.state)
+            .bind(job.0)
+            .execute(&mut *tx)
+            .await?;
         sqlx::query(
             "INSERT INTO generations (job_id, generation, evaluations, hypervolume, \
              feasible_share, front, created_at) VALUES ($1, $2, $3, $4, $5, $6, $7)",
@@ -725,6 +766,7 @@ impl PgStore {
     pub(crate) async fn lease_batch(
         &self,
         worker: WorkerId,
+        team: Option<TeamId>,
         max_n: usize,
         lease_ms: i64,
         problems: &[String],
@@ -743,6 +785,7 @@ impl PgStore {
                  SELECT c.job_id, c.candidate_id FROM ( \
                      SELECT id, generation FROM jobs \
                      WHERE status = 'running' AND problem = ANY($2::text[]) \
+                       AND ($4::uuid IS NULL OR team_id = $4) \
                      ORDER BY created_at, id) j \
                  CROSS JOIN LATERAL ( \
                      SELECT job_id, candidate_id FROM candidates \
@@ -761,6 +804,7 @@ impl PgStore {
         .bind(lease.0)
         .bind(problems)
         .bind(count(max_n))
+        .bind(team.map(|t| t.0))
         .fetch_all(&mut *tx)
         .await?;
         if !rows.is_empty() {

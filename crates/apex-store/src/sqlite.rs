@@ -409,8 +409,8 @@ impl SqliteStore {
         let mut tx = self.begin().await?;
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-             seed, budget, status, state, generation, created_at, updated_at) \
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, 'queued', ?10, 0, ?11, ?11)",
+             seed, budget, status, generation, created_at, updated_at) \
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, 'queued', 0, ?10, ?10)",
         )
         .bind(job_id.to_string())
         .bind(team.to_string())
@@ -421,7 +421,6 @@ impl SqliteStore {
         .bind(&encoded.algorithm)
         .bind(job.seed)
         .bind(&encoded.budget)
-        .bind(&job.state)
         .bind(now)
         .execute(&mut *tx)
         .await
@@ -434,6 +433,11 @@ impl SqliteStore {
                 || StoreError::NotFound { what: "team" },
             )
         })?;
+        sqlx::query("INSERT INTO job_states (job_id, state) VALUES (?1, ?2)")
+            .bind(job_id.to_string())
+            .bind(&job.state)
+            .execute(&mut *tx)
+            .await?;
         insert_candidates(&mut tx, job_id, 0, &rows).await?;
         let cached = resolve_from_cache(&mut tx, job_id, 0, now).await?;
         tx.commit().await?;
@@ -445,7 +449,8 @@ impl SqliteStore {
 
     pub(crate) async fn get_job(&self, team: Option<TeamId>, job: JobId) -> Result<Job> {
         let sql = format!(
-            "SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?1 AND (?2 IS NULL OR team_id = ?2)"
+            "SELECT {JOB_COLUMNS} FROM jobs JOIN job_states ON job_id = id \
+             WHERE id = ?1 AND (?2 IS NULL OR team_id = ?2)"
         );
         let row: Option<JobRow> = sqlx::query_as(&sql)
             .bind(job.to_string())
@@ -513,6 +518,38 @@ impl SqliteStore {
     }
 
     // ---- candidates and generations ----------------------------------------
+
+    pub(crate) async fn candidate(
+        &self,
+        job: JobId,
+        candidate_id: u64,
+    ) -> Result<Option<CandidateRecord>> {
+        let Ok(id) = i64::try_from(candidate_id) else {
+            return Ok(None);
+        };
+        let mut conn = self.reader.acquire().await?;
+        let row: Option<(i64, String, String, Option<String>)> = sqlx::query_as(
+            "SELECT generation, x, status, result FROM candidates \
+             WHERE job_id = ?1 AND candidate_id = ?2",
+        )
+        .bind(job.to_string())
+        .bind(id)
+        .fetch_optional(&mut *conn)
+        .await?;
+        row.map(|(generation, x, status, result)| {
+            Ok(CandidateRecord {
+                job_id: job,
+                candidate_id,
+                generation,
+                x: parse_json("candidates.x", &x)?,
+                status: CandidateStatus::parse(&status)?,
+                result: result
+                    .map(|r| parse_json("candidates.result", &r))
+                    .transpose()?,
+            })
+        })
+        .transpose()
+    }
 
     pub(crate) async fn generation_results(
         &self,
@@ -646,11 +683,10 @@ impl SqliteStore {
             generation + 1
         };
         let swapped = sqlx::query(
-            "UPDATE jobs SET state = ?1, generation = ?2, version = version + 1, status = ?3, \
-             hypervolume = ?4, updated_at = ?5 \
-             WHERE id = ?6 AND version = ?7 AND generation = ?8",
+            "UPDATE jobs SET generation = ?1, version = version + 1, status = ?2, \
+             hypervolume = ?3, updated_at = ?4 \
+             WHERE id = ?5 AND version = ?6 AND generation = ?7",
         )
-        .bind(&advance.state)
         .bind(next_generation)
         .bind(status.as_str())
         .bind(advance.stats.hypervolume)
@@ -665,6 +701,13 @@ impl SqliteStore {
                 what: format!("job {job} changed during the advance"),
             });
         }
+        // In the same transaction as the version swap above: the state and
+        // the version move together or not at all.
+        sqlx::query("UPDATE job_states SET state = ?1 WHERE job_id = ?2")
+            .bind(&advance.state)
+            .bind(job.to_string())
+            .execute(&mut *tx)
+            .await?;
         sqlx::query(
             "INSERT INTO generations (job_id, generation, evaluations, hypervolume, \
              feasible_share, front, created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
@@ -748,6 +791,7 @@ impl SqliteStore {
     pub(crate) async fn lease_batch(
         &self,
         worker: WorkerId,
+        team: Option<TeamId>,
         max_n: usize,
         lease_ms: i64,
         problems: &[String],
@@ -774,9 +818,11 @@ impl SqliteStore {
         let jobs: Vec<(String, i64, String, String, i64)> = sqlx::query_as(
             "SELECT id, generation, problem, problem_spec, created_at FROM jobs \
              WHERE status = 'running' AND problem IN (SELECT value FROM json_each(?1)) \
+               AND (?2 IS NULL OR team_id = ?2) \
              ORDER BY created_at, id",
         )
         .bind(&problems)
+        .bind(team.map(|t| t.to_string()))
         .fetch_all(&mut *tx)
         .await?;
         let mut picked: Vec<(usize, Vec<(i64, String)>)> = Vec::new();

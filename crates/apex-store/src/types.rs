@@ -335,6 +335,19 @@ impl CandidateStatus {
     }
 }
 
+/// One candidate of a job as stored: its decision vector and, once
+/// evaluated (or found in the cache), its result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateRecord {
+    pub job_id: JobId,
+    pub candidate_id: u64,
+    pub generation: i64,
+    pub x: Value,
+    pub status: CandidateStatus,
+    /// The evaluation as reported; `None` until `status` is `Done`.
+    pub result: Option<Value>,
+}
+
 /// One candidate handed to a worker.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LeasedCandidate {

@@ -3,19 +3,20 @@
 //! Subcommands: `simulate` (one manoeuvre → summary, time series, figures),
 //! `defaults export` (the built-in data files, for editing), `optimize`
 //! (a local NSGA-II run), `problem show` (a problem's variables), `serve`
-//! (the HTTP coordinator), `worker` (evaluates for coordinators), and the
+//! (the HTTP coordinator), `up` (coordinator, workers and dashboard in one
+//! process), `worker` (evaluates for coordinators), and the
 //! clients `token create` and `job submit|list|show|front|cancel`. Exit codes: 0 success, 2 bad input (a message names
 //! the file, field and problem), 1 anything else.
 
 mod cli_error;
 mod client;
 mod defaults;
-mod figures;
 mod optimize;
 mod output;
 mod problem;
 mod serve;
 mod simulate;
+mod up;
 mod worker;
 
 use clap::{Parser, Subcommand};
@@ -52,6 +53,9 @@ enum Command {
     Token(client::TokenArgs),
     /// Jobs on a coordinator: submit, list, show, front, cancel.
     Job(client::JobArgs),
+    /// Everything on this machine: coordinator (SQLite), workers on all cores and the dashboard.
+    #[command(long_about = up::LONG_ABOUT)]
+    Up(up::UpArgs),
     /// Describe the optimisation problems.
     Problem {
         #[command(subcommand)]
@@ -70,6 +74,7 @@ fn main() {
         Command::Token(args) => client::token(args),
         Command::Job(args) => client::job(args),
         Command::Serve(args) => serve::run(args),
+        Command::Up(args) => up::run(args),
     };
     if let Err(e) = result {
         let (code, err) = match e {

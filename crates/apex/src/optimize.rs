@@ -12,8 +12,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
-use crate::figures;
 use crate::output::write;
+use apex_figures as figures;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Preset {

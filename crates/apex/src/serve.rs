@@ -10,6 +10,11 @@ use clap::Args;
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
 
 #[derive(Args)]
+#[command(after_help = "Environment:\n  \
+    APEX_ADMIN_TOKEN   the admin token (never taken from the command line)\n  \
+    APEX_WORKER_TOKEN  a fleet-wide worker token: role worker, serves every team's jobs\n  \
+    APEX_DATABASE_URL  default of --database\n  \
+    APEX_BIND          default of --bind")]
 pub struct ServeArgs {
     /// Database URL: `sqlite://apex.db?mode=rwc` (one file) or `postgres://user@host/db`.
     #[arg(
@@ -35,6 +40,9 @@ pub fn run(args: ServeArgs) -> CliResult {
     let admin_token = std::env::var("APEX_ADMIN_TOKEN")
         .ok()
         .filter(|t| !t.trim().is_empty());
+    let worker_token = std::env::var("APEX_WORKER_TOKEN")
+        .ok()
+        .filter(|t| !t.trim().is_empty());
     if args.lease_ms == 0 || args.heartbeat_ms == 0 {
         return Err(anyhow::anyhow!(
             "--lease-ms and --heartbeat-ms must be positive"
@@ -45,6 +53,7 @@ pub fn run(args: ServeArgs) -> CliResult {
         database_url: args.database,
         bind: args.bind,
         admin_token,
+        worker_token,
         lease_duration: Duration::from_millis(args.lease_ms),
         heartbeat_interval: Duration::from_millis(args.heartbeat_ms),
         ..Config::default()

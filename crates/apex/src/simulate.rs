@@ -9,8 +9,8 @@ use clap::Args;
 use serde_json::json;
 
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
-use crate::figures;
 use crate::output::write;
+use apex_figures as figures;
 
 #[derive(Args)]
 pub struct SimulateArgs {

@@ -17,6 +17,8 @@ use sqlx::Connection;
 use uuid::Uuid;
 
 pub const ADMIN_TOKEN: &str = "test-admin-token-0123456789";
+/// The fleet-wide worker token of `Config::worker_token` (`APEX_WORKER_TOKEN`).
+pub const FLEET_WORKER_TOKEN: &str = "test-fleet-worker-token-98765";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Engine {
@@ -100,6 +102,7 @@ pub fn test_config(db: &TestDb) -> Config {
         database_url: db.url.clone(),
         bind: "127.0.0.1:0".into(),
         admin_token: Some(ADMIN_TOKEN.into()),
+        worker_token: Some(FLEET_WORKER_TOKEN.into()),
         lease_duration: Duration::from_secs(30),
         heartbeat_interval: Duration::from_secs(5),
         driver_tick: Duration::from_millis(20),

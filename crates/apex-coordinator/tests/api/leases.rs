@@ -200,3 +200,51 @@ async fn shutdown_ends_long_polls(db: &TestDb) {
     assert!(start.elapsed() < Duration::from_secs(10));
 }
 both_engines!(shutdown_sqlite, shutdown_postgres, shutdown_ends_long_polls);
+
+/// A team's worker tokens lease only that team's jobs; the admin team's
+/// worker tokens and the fleet-wide `APEX_WORKER_TOKEN` serve every team.
+async fn workers_serve_their_own_team(db: &TestDb) {
+    let app = spawn_app(test_config(db)).await;
+    let red_submitter = app.token("red", Role::Submitter).await;
+    let red_worker = app.token("red", Role::Worker).await;
+    let blue_worker = app.token("blue", Role::Worker).await;
+    let job = app
+        .submit(&red_submitter, &json!({"name": "red-job", "problem": {"name": "zdt1"}, "algorithm": {"population": 8, "generations": 1}}))
+        .await;
+    let blue = app.register(&blue_worker, "blue-w").await;
+    let red = app.register(&red_worker, "red-w").await;
+    let fleet = app.register(FLEET_WORKER_TOKEN, "fleet-w").await;
+    // Wait until the job is running and its candidates can be leased: the
+    // red worker gets some (up to 2 of 8), proving the queue is not empty.
+    let red_grant = app
+        .lease(&red_worker, red, 2, 5000)
+        .await
+        .expect("the red worker serves the red job");
+    assert!(red_grant.items.iter().all(|i| i.job_id == job.id));
+    // Six candidates are still pending; the blue worker sees none of them.
+    assert!(
+        app.lease(&blue_worker, blue, 100, 300).await.is_none(),
+        "a blue worker must not lease a red job"
+    );
+    // The fleet-wide token serves every team.
+    let fleet_grant = app
+        .lease(FLEET_WORKER_TOKEN, fleet, 100, 0)
+        .await
+        .expect("the fleet worker serves the red job");
+    assert_eq!(fleet_grant.items.len(), 6);
+    // A fleet token is a worker: it cannot read jobs.
+    let r = app
+        .client
+        .get(app.url("/jobs"))
+        .bearer_auth(FLEET_WORKER_TOKEN)
+        .send()
+        .await
+        .unwrap();
+    expect_problem(r, StatusCode::FORBIDDEN).await;
+    app.stop().await;
+}
+both_engines!(
+    team_workers_sqlite,
+    team_workers_postgres,
+    workers_serve_their_own_team
+);

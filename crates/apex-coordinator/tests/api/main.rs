@@ -6,4 +6,5 @@ mod helpers;
 mod input;
 mod leases;
 mod openapi;
+mod plots;
 mod run;

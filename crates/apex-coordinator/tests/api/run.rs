@@ -159,6 +159,24 @@ async fn zdt1_matches_local(db: &TestDb) {
         .unwrap();
     assert_eq!(ev.x, p.x);
     assert_eq!(ev.status, "done");
+    // Every candidate of the first generation, on the front or long
+    // discarded, is found with its decision vector and evaluation.
+    for candidate in 0..POPULATION as u64 {
+        let ev: apex_proto::EvaluationView = app
+            .client
+            .get(app.url(&format!("/jobs/{}/evaluations/{candidate}", job.id)))
+            .bearer_auth(ADMIN_TOKEN)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(ev.generation, 0);
+        assert_eq!(ev.status, "done");
+        assert_eq!(ev.x.len(), 30, "ZDT1 has 30 variables");
+        assert_eq!(ev.evaluation.map(|e| e.objectives.len()), Some(2));
+    }
     // Metrics count the evaluations.
     let metrics = app
         .client

@@ -496,3 +496,73 @@ async fn paused_jobs_are_not_leased_and_older_jobs_go_first() {
     })
     .await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn team_scoped_leases_take_only_that_teams_jobs() {
+    each_engine(|db| async move {
+        let s = &db.store;
+        let r = running_job(s, 2).await;
+        let other = s.create_team("other", T0).await.unwrap();
+        let theirs = s
+            .create_job(other.id, &new_job("theirs"), &candidates(100, 2), T0 + 50)
+            .await
+            .unwrap()
+            .id;
+        s.apply_action(other.id, theirs, JobAction::Start, T0 + 50)
+            .await
+            .unwrap();
+        // Scoped to the other team: only its job, though `r.job` is older.
+        let lease = s
+            .lease_batch_for(r.worker, Some(other.id), 10, LEASE_MS, &problems(), T0 + 60)
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(lease.items.iter().all(|i| i.job_id == theirs));
+        assert_eq!(lease.items.len(), 2);
+        assert_eq!(
+            s.lease_batch_for(r.worker, Some(other.id), 10, LEASE_MS, &problems(), T0 + 70)
+                .await
+                .unwrap(),
+            None
+        );
+        // Unscoped: everything else.
+        let rest = s
+            .lease_batch_for(r.worker, None, 10, LEASE_MS, &problems(), T0 + 80)
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(rest.items.iter().all(|i| i.job_id == r.job.id));
+        assert_eq!(rest.items.len(), 2);
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_single_candidate_is_found_in_any_state() {
+    each_engine(|db| async move {
+        let s = &db.store;
+        let r = running_job(s, 3).await;
+        let pending = s.candidate(r.job.id, 2).await.unwrap().unwrap();
+        assert_eq!(pending.status, CandidateStatus::Pending);
+        assert_eq!(pending.generation, 0);
+        assert_eq!(pending.x, candidates(0, 3)[2].x);
+        assert_eq!(pending.result, None);
+        let lease = s
+            .lease_batch(r.worker, 1, LEASE_MS, &problems(), T0 + 10)
+            .await
+            .unwrap()
+            .unwrap();
+        let leased = s.candidate(r.job.id, 0).await.unwrap().unwrap();
+        assert_eq!(leased.status, CandidateStatus::Leased);
+        s.report(lease.id, r.worker, &results_of(&lease), T0 + 20)
+            .await
+            .unwrap();
+        let done = s.candidate(r.job.id, 0).await.unwrap().unwrap();
+        assert_eq!(done.status, CandidateStatus::Done);
+        assert_eq!(done.result, Some(result_for(0)));
+        assert_eq!(s.candidate(r.job.id, 3).await.unwrap(), None);
+        assert_eq!(s.candidate(r.job.id, u64::MAX).await.unwrap(), None);
+        assert_eq!(s.candidate(JobId::new_random(), 0).await.unwrap(), None);
+    })
+    .await;
+}

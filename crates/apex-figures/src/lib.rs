@@ -1,6 +1,11 @@
-//! The paper's figures from simulation traces: the path on the track map
-//! (Fig. 5/9), the time histories of Fig. 6/10 and the gg-diagram (Fig. 7/11).
-//! This is the only place that knows both the simulator's trace and the plot crate.
+//! # apex-figures — the paper's figures from simulation traces
+//!
+//! The path on the track map (Fig. 5/9), the time histories of Fig. 6/10 and
+//! the gg-diagram (Fig. 7/11), each run labelled (e.g. "baseline" against
+//! "O1" or a chosen solution). This is the only place that knows both the
+//! simulator's trace and the plot crate; it is its own crate so that the
+//! command line (files) and the coordinator (the dashboard) draw the very
+//! same figures without the coordinator depending on the CLI.
 
 use apex_plot::{Panel, PlotError, Series, Style, TrackMap};
 use apex_sim::track::Side;
@@ -143,4 +148,86 @@ pub fn all(track: &Track, runs: &[Run]) -> Result<Vec<(&'static str, String)>, P
         ("time_histories.svg", time_histories(runs)?),
         ("gg_diagram.svg", gg_diagram(runs)?),
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use apex_sim::{Scenario, SimConfig};
+
+    #[test]
+    fn the_baseline_run_gives_labelled_figures_with_axes() {
+        let scenario = Scenario::baseline();
+        let config = SimConfig {
+            record_interval_s: Some(0.01),
+            ..SimConfig::default()
+        };
+        let run = scenario.run(&config).expect("the baseline runs");
+        assert!(run.trace.len() > 100);
+        let runs = [
+            Run {
+                label: "baseline",
+                trace: &run.trace,
+                baseline_style: true,
+            },
+            Run {
+                label: "solution 7",
+                trace: &run.trace,
+                baseline_style: false,
+            },
+        ];
+        let figures = all(&scenario.track, &runs).expect("figures");
+        let names: Vec<&str> = figures.iter().map(|(n, _)| *n).collect();
+        assert_eq!(
+            names,
+            ["track_map.svg", "time_histories.svg", "gg_diagram.svg"]
+        );
+        for (name, svg) in &figures {
+            assert!(svg.starts_with("<svg"), "{name}");
+            assert!(
+                svg.contains("baseline") && svg.contains("solution 7"),
+                "{name}: both runs in the legend"
+            );
+        }
+        let track = &figures[0].1;
+        assert!(track.contains("x [m]") && track.contains("y [m]"));
+        let labels: Vec<&str> = track
+            .split("</text>")
+            .filter_map(|t| t.rsplit('>').next())
+            .map(str::trim)
+            .collect();
+        for gate in ["A", "B", "C"] {
+            assert!(labels.contains(&gate), "gate {gate}");
+        }
+        let times = &figures[1].1;
+        for axis in [
+            "δh [deg]",
+            "δb [-]",
+            "δa [-]",
+            "vx [km/h]",
+            "[deg/s]",
+            "ax [m/s²]",
+            "ay [m/s²]",
+            "βt [deg]",
+            "t [s]",
+        ] {
+            assert!(times.contains(axis), "time histories: {axis}");
+        }
+        assert!(figures[2].1.contains("ay [m/s²]") && figures[2].1.contains("ax [m/s²]"));
+    }
+
+    #[test]
+    fn the_outline_has_edges_curbs_and_the_three_points() {
+        let scenario = Scenario::baseline();
+        let outline = track_outline(&scenario.track);
+        assert_eq!(outline.centre.len(), outline.left_edge.len());
+        assert_eq!(outline.centre.len(), outline.right_edge.len());
+        assert_eq!(
+            outline.curbs.len(),
+            scenario.track.params().curbs.len(),
+            "one band per curb"
+        );
+        let names: Vec<&str> = outline.markers.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["A", "B", "C"]);
+    }
 }

@@ -1,0 +1,477 @@
+//! The dashboard's figures and the solution page's data: SVG charts drawn on
+//! the server with `apex-plot` (the front, the hypervolume history) and with
+//! `apex-figures` (a solution re-simulated against the baseline), plus the
+//! decision-variable table. Team-scoped like every job route.
+//!
+//! Solutions are re-simulated rather than stored: the simulator is
+//! deterministic, so the same decision vector gives the same trace, and a
+//! trace of 8 s at 100 Hz is far bigger than the vector. The few traces a
+//! person looks at are kept in a small in-memory cache ([`FigureCache`]).
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::sync::{Arc, Mutex};
+
+use apex_figures::Run;
+use apex_plot::{MarkerShape, Panel, PlotOptions, Series, Style};
+use apex_proto::{FrontPoint, VariableRow};
+use apex_sim::SimResult;
+use apex_store::JobId;
+use axum::extract::{Path, State};
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+
+use crate::auth::Caller;
+use crate::error::{ApiError, ApiResult};
+use crate::extract::parse_candidate;
+use crate::routes::{find_candidate, problem_of, team_job};
+use crate::state::AppState;
+use crate::submission::BuiltProblem;
+
+/// Simulated traces at the resolution of the figures [s].
+const RECORD_INTERVAL_S: f64 = 0.01;
+/// Most solution traces kept (each a few hundred kB); all dropped when full.
+const MAX_CACHED_SOLUTIONS: usize = 32;
+/// Radius of a front point's clickable hotspot, in the SVG's user units
+/// (apex-plot draws at 4 user units per CSS pixel: 28 → 7 px).
+const HOTSPOT_RADIUS: f64 = 28.0;
+
+/// Simulated runs by key, shared between requests.
+type Traces<K> = Arc<Mutex<HashMap<K, Arc<SimResult>>>>;
+
+/// Traces already simulated: the baseline of each job and the solutions
+/// (job, candidate) looked at lately. Only saves time; losing it loses nothing.
+#[derive(Clone, Default)]
+pub struct FigureCache {
+    baselines: Traces<JobId>,
+    solutions: Traces<(JobId, u64)>,
+}
+
+impl FigureCache {
+    fn baseline(&self, job: JobId) -> Option<Arc<SimResult>> {
+        self.baselines.lock().ok()?.get(&job).cloned()
+    }
+
+    fn solution(&self, job: JobId, candidate: u64) -> Option<Arc<SimResult>> {
+        self.solutions.lock().ok()?.get(&(job, candidate)).cloned()
+    }
+
+    fn keep_baseline(&self, job: JobId, run: Arc<SimResult>) {
+        if let Ok(mut m) = self.baselines.lock() {
+            if m.len() >= MAX_CACHED_SOLUTIONS {
+                m.clear();
+            }
+            m.insert(job, run);
+        }
+    }
+
+    fn keep_solution(&self, job: JobId, candidate: u64, run: Arc<SimResult>) {
+        if let Ok(mut m) = self.solutions.lock() {
+            if m.len() >= MAX_CACHED_SOLUTIONS {
+                m.clear();
+            }
+            m.insert((job, candidate), run);
+        }
+    }
+}
+
+fn svg_response(svg: String, cache: &'static str) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "image/svg+xml"),
+            (header::CACHE_CONTROL, cache),
+        ],
+        svg,
+    )
+        .into_response()
+}
+
+fn plot_error(e: apex_plot::PlotError) -> ApiError {
+    ApiError::internal(&format!("drawing: {e}"))
+}
+
+/// Runs CPU-bound drawing or simulation off the async threads.
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
+) -> ApiResult<T> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| ApiError::internal(&e))?
+}
+
+// ---- the front -------------------------------------------------------------
+
+/// The compromise O1: the point nearest the utopia point in the objectives
+/// normalised over the front (the rule `apex optimize` uses).
+fn knee(points: &[FrontPoint]) -> Option<&FrontPoint> {
+    points
+        .iter()
+        .filter(|p| p.normalised.iter().all(|v| v.is_finite()))
+        .min_by(|a, b| {
+            let d = |p: &FrontPoint| p.normalised.iter().map(|v| v * v).sum::<f64>();
+            d(a).total_cmp(&d(b))
+                .then(a.candidate_id.cmp(&b.candidate_id))
+        })
+}
+
+/// The front as SVG with one transparent `circle.hotspot` per point, laid
+/// over the markers with the chart's own coordinate mapping, so a browser can
+/// open the solution a person clicks on.
+pub(crate) fn front_figure(
+    corner: bool,
+    objective_names: &[String],
+    points: &[FrontPoint],
+) -> Result<String, ApiError> {
+    let plotted: Vec<&FrontPoint> = points.iter().filter(|p| p.objectives.len() >= 2).collect();
+    let xy = |p: &FrontPoint| (p.objectives[0], p.objectives[1]);
+    let mut series = vec![Series::markers(
+        "Pareto front",
+        plotted.iter().map(|p| xy(p)).collect(),
+    )];
+    let (title, x_label, y_label) = if corner {
+        series.push(
+            Series::markers("baseline", vec![(1.0, 1.0)])
+                .with_style(Style::baseline().with_marker(MarkerShape::Square, 9))
+                .with_annotations(vec![("baseline".into(), (1.0, 1.0))]),
+        );
+        (
+            "Pareto front, normalised (baseline = 1, 1)".to_owned(),
+            "w1 = tAC / tAC,base (section time) [-]".to_owned(),
+            "w2 = vC,base / vC (inverse exit speed) [-]".to_owned(),
+        )
+    } else {
+        let name = |k: usize| {
+            objective_names
+                .get(k)
+                .cloned()
+                .unwrap_or_else(|| format!("f{}", k + 1))
+        };
+        (
+            "Pareto front".to_owned(),
+            format!("{} [-]", name(0)),
+            format!("{} [-]", name(1)),
+        )
+    };
+    if let Some(o) = knee(points).filter(|p| p.objectives.len() >= 2) {
+        series.push(
+            Series::markers("O1 (knee)", vec![xy(o)])
+                .with_style(Style::solid(5).with_marker(MarkerShape::Diamond, 10))
+                .with_annotations(vec![("O1".into(), xy(o))]),
+        );
+    }
+    let (svg, positions) =
+        apex_plot::scatter_located(&PlotOptions::default(), &title, &x_label, &y_label, &series)
+            .map_err(plot_error)?;
+    let mut hotspots = String::from("<g class=\"hotspots\">");
+    for (p, pos) in plotted.iter().zip(positions.first().into_iter().flatten()) {
+        let Some((cx, cy)) = pos else { continue };
+        let _ = write!(
+            hotspots,
+            "<circle class=\"hotspot\" data-candidate=\"{id}\" cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"{HOTSPOT_RADIUS}\" \
+             fill=\"#000\" fill-opacity=\"0\" style=\"cursor:pointer\">\
+             <title>solution {id}: {a:.4}, {b:.4}</title></circle>",
+            id = p.candidate_id,
+            a = p.objectives[0],
+            b = p.objectives[1],
+        );
+    }
+    hotspots.push_str("</g>");
+    Ok(match svg.rfind("</svg>") {
+        Some(end) => format!("{}{}{}", &svg[..end], hotspots, &svg[end..]),
+        None => svg + &hotspots,
+    })
+}
+
+pub async fn front_svg(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    caller.require_viewer()?;
+    let job = team_job(&state, &caller, &id).await?;
+    let problem = problem_of(&state, &job).await?;
+    let corner = matches!(problem, BuiltProblem::Corner(_));
+    let names = problem.problem().spec().objective_names.clone();
+    let points: Vec<FrontPoint> = match state.store.front(caller.team, job.id).await? {
+        Some(v) => serde_json::from_value(v)
+            .map_err(|e| ApiError::internal(&format!("stored front: {e}")))?,
+        None => Vec::new(),
+    };
+    let svg = blocking(move || front_figure(corner, &names, &points)).await?;
+    Ok(svg_response(svg, "no-cache"))
+}
+
+// ---- the history -----------------------------------------------------------
+
+pub async fn hypervolume_svg(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    caller.require_viewer()?;
+    let job = team_job(&state, &caller, &id).await?;
+    let rows = state.store.history(caller.team, job.id).await?;
+    let hv: Vec<(f64, f64)> = rows
+        .iter()
+        .filter_map(|r| r.hypervolume.map(|h| (r.generation as f64, h)))
+        .collect();
+    let feasible: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.generation as f64, 100.0 * r.feasible_share))
+        .collect();
+    let svg = blocking(move || {
+        let style = |i| Style::solid(i).with_marker(MarkerShape::Circle, 3);
+        let panels = [
+            Panel::new(
+                "Hypervolume of the front (against the problem's reference point)",
+                "HV [-]",
+                vec![Series::line("hypervolume", hv).with_style(style(0))],
+            ),
+            Panel::new(
+                "Feasible share of the population",
+                "feasible [%]",
+                vec![Series::line("feasible share", feasible).with_style(style(2))],
+            ),
+        ];
+        apex_plot::time_histories_with(
+            &PlotOptions::sized(900, 520),
+            "Convergence",
+            "generation [-]",
+            &panels,
+        )
+        .map_err(plot_error)
+    })
+    .await?;
+    Ok(svg_response(svg, "no-cache"))
+}
+
+// ---- a solution --------------------------------------------------------------
+
+/// The figures of a solution page.
+#[derive(Clone, Copy, Debug)]
+enum SolutionFigure {
+    TrackMap,
+    TimeHistories,
+    GgDiagram,
+}
+
+/// The job's corner problem and the candidate's decision vector, or a clear
+/// 4xx answer (another team's job or an unknown candidate: 404; a benchmark
+/// job: 422, it has nothing to simulate).
+async fn corner_solution(
+    state: &AppState,
+    caller: &Caller,
+    id: &str,
+    candidate: &str,
+) -> ApiResult<(JobId, Arc<apex_problems::CornerProblem>, u64, Vec<f64>)> {
+    let job = team_job(state, caller, id).await?;
+    let candidate = parse_candidate(candidate)?;
+    let BuiltProblem::Corner(corner) = problem_of(state, &job).await? else {
+        return Err(ApiError::invalid(
+            "not-a-simulation",
+            format!(
+                "job {} optimises `{}`, not the corner: it has no track map, time histories or gg-diagram",
+                job.id, job.problem
+            ),
+        ));
+    };
+    let view = find_candidate(state, &job, candidate).await?;
+    if view.x.is_empty() {
+        return Err(ApiError::not_found(&format!(
+            "the decision vector of candidate {candidate}"
+        )));
+    }
+    Ok((job.id, corner, candidate, view.x))
+}
+
+async fn solution_svg(
+    state: AppState,
+    caller: Caller,
+    id: String,
+    candidate: String,
+    figure: SolutionFigure,
+) -> ApiResult<Response> {
+    caller.require_viewer()?;
+    let (job, corner, candidate, x) = corner_solution(&state, &caller, &id, &candidate).await?;
+    let cache = state.figures.clone();
+    let svg = blocking(move || {
+        let simulate = |x: &[f64]| {
+            corner
+                .simulate(x, Some(RECORD_INTERVAL_S))
+                .map(Arc::new)
+                .map_err(|e| ApiError::invalid("simulation-failed", e))
+        };
+        let base = match cache.baseline(job) {
+            Some(b) => b,
+            None => {
+                let b = simulate(corner.baseline_x())?;
+                cache.keep_baseline(job, b.clone());
+                b
+            }
+        };
+        let run = match cache.solution(job, candidate) {
+            Some(r) => r,
+            None => {
+                let r = simulate(&x)?;
+                cache.keep_solution(job, candidate, r.clone());
+                r
+            }
+        };
+        let label = format!("solution {candidate}");
+        let runs = [
+            Run {
+                label: "baseline",
+                trace: &base.trace,
+                baseline_style: true,
+            },
+            Run {
+                label: &label,
+                trace: &run.trace,
+                baseline_style: false,
+            },
+        ];
+        match figure {
+            SolutionFigure::TrackMap => apex_figures::track_map(&corner.scenario().track, &runs),
+            SolutionFigure::TimeHistories => apex_figures::time_histories(&runs),
+            SolutionFigure::GgDiagram => apex_figures::gg_diagram(&runs),
+        }
+        .map_err(plot_error)
+    })
+    .await?;
+    // A solution's figures never change: the simulator is deterministic.
+    Ok(svg_response(svg, "private, max-age=3600"))
+}
+
+pub async fn track_map_svg(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path((id, candidate)): Path<(String, String)>,
+) -> ApiResult<Response> {
+    solution_svg(state, caller, id, candidate, SolutionFigure::TrackMap).await
+}
+
+pub async fn time_histories_svg(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path((id, candidate)): Path<(String, String)>,
+) -> ApiResult<Response> {
+    solution_svg(state, caller, id, candidate, SolutionFigure::TimeHistories).await
+}
+
+pub async fn gg_diagram_svg(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path((id, candidate)): Path<(String, String)>,
+) -> ApiResult<Response> {
+    solution_svg(state, caller, id, candidate, SolutionFigure::GgDiagram).await
+}
+
+/// The solution's decision variables beside the baseline and the bounds
+/// (the table of `apex problem show`); a benchmark has no baseline.
+pub async fn solution_variables(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path((id, candidate)): Path<(String, String)>,
+) -> ApiResult<Json<Vec<VariableRow>>> {
+    caller.require_viewer()?;
+    let job = team_job(&state, &caller, &id).await?;
+    let candidate = parse_candidate(&candidate)?;
+    let problem = problem_of(&state, &job).await?;
+    let view = find_candidate(&state, &job, candidate).await?;
+    if view.x.is_empty() {
+        return Err(ApiError::not_found(&format!(
+            "the decision vector of candidate {candidate}"
+        )));
+    }
+    let rows = match &problem {
+        BuiltProblem::Corner(corner) => corner
+            .variable_table()
+            .into_iter()
+            .zip(&view.x)
+            .map(|(v, &value)| VariableRow {
+                name: v.name,
+                unit: v.unit.to_owned(),
+                value,
+                baseline: Some(v.baseline),
+                lower: v.lower,
+                upper: v.upper,
+            })
+            .collect(),
+        BuiltProblem::Other(p) => p
+            .spec()
+            .variables
+            .iter()
+            .zip(&view.x)
+            .map(|(v, &value)| {
+                let (lower, upper) = v.range();
+                VariableRow {
+                    name: v.name().to_owned(),
+                    unit: String::new(),
+                    value,
+                    baseline: None,
+                    lower,
+                    upper,
+                }
+            })
+            .collect(),
+    };
+    Ok(Json(rows))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(id: u64, a: f64, b: f64) -> FrontPoint {
+        FrontPoint {
+            candidate_id: id,
+            objectives: vec![a, b],
+            normalised: vec![a, b],
+            metrics: vec![],
+            violation: 0.0,
+            x: vec![],
+        }
+    }
+
+    #[test]
+    fn one_hotspot_per_front_point_at_its_marker() {
+        let pts: Vec<FrontPoint> = (0..40u64)
+            .map(|i| {
+                let a = 0.95 + i as f64 * 0.002;
+                point(i + 100, a, 2.0 - a)
+            })
+            .collect();
+        let svg = front_figure(true, &[], &pts).expect("svg");
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert_eq!(svg.matches("class=\"hotspot\"").count(), 40);
+        for p in &pts {
+            assert!(svg.contains(&format!("data-candidate=\"{}\"", p.candidate_id)));
+        }
+        assert!(svg.contains("w1 = tAC"), "axis title");
+        assert!(svg.contains("baseline"), "legend");
+        // The first and the last hotspot lie left-top and right-bottom.
+        let cx = |id: u64| -> (f64, f64) {
+            let tag = svg
+                .split(&format!("data-candidate=\"{id}\""))
+                .nth(1)
+                .expect("hotspot");
+            let num = |name: &str| -> f64 {
+                tag.split(&format!("{name}=\""))
+                    .nth(1)
+                    .and_then(|r| r.split('"').next())
+                    .and_then(|v| v.parse().ok())
+                    .expect("coordinate")
+            };
+            (num("cx"), num("cy"))
+        };
+        let (a, b) = (cx(100), cx(139));
+        assert!(a.0 < b.0 && a.1 < b.1, "{a:?} {b:?}");
+    }
+
+    #[test]
+    fn an_empty_front_is_still_a_chart() {
+        let svg = front_figure(false, &["f1".into(), "f2".into()], &[]).expect("svg");
+        assert!(svg.contains("f1 [-]") && !svg.contains("class=\"hotspot\""));
+    }
+}

@@ -1,0 +1,657 @@
+// Apex dashboard: a single-page app over REST API v1. Plain JavaScript, no
+// build step and no third-party code; charts are SVG drawn by the coordinator.
+"use strict";
+
+(function () {
+  const TOKEN_KEY = "apex.token";
+  const POLL_MS = 2000;
+  const TERMINAL = new Set(["completed", "cancelled", "failed"]);
+  const PROBLEMS = ["corner", "zdt1", "zdt2", "zdt3", "zdt4", "zdt6", "dtlz1", "dtlz2", "bnh", "tnk", "osy"];
+
+  const app = document.getElementById("app");
+  // The page being shown: its `stop()` ends its polling when the route changes.
+  let page = { stop() {} };
+
+  // ---- token and API --------------------------------------------------------
+
+  function token() {
+    return sessionStorage.getItem(TOKEN_KEY) || "";
+  }
+
+  /// `#token=…` (printed by `apex up`): keep it for this tab and drop it from
+  /// the address bar, so it is neither bookmarked nor shown on screen.
+  function takeTokenFromFragment() {
+    const m = /^#token=([^&]+)/.exec(location.hash);
+    if (m) {
+      sessionStorage.setItem(TOKEN_KEY, decodeURIComponent(m[1]));
+      history.replaceState(null, "", location.pathname + location.search + "#/jobs");
+    }
+  }
+
+  class ApiError extends Error {
+    constructor(status, detail) {
+      super(detail);
+      this.status = status;
+    }
+  }
+
+  /// A request to API v1 with the bearer token. Errors carry the problem+json
+  /// `detail`, which the pages show as they are.
+  async function api(path, options = {}) {
+    const headers = Object.assign({ Authorization: "Bearer " + token() }, options.headers || {});
+    let body = options.body;
+    if (body !== undefined && typeof body !== "string") {
+      body = JSON.stringify(body);
+      headers["Content-Type"] = "application/json";
+    }
+    const r = await fetch("/api/v1" + path, { method: options.method || "GET", headers, body, cache: "no-store" });
+    if (r.status === 401) {
+      sessionStorage.removeItem(TOKEN_KEY);
+      go("#/sign-in");
+      throw new ApiError(401, "The token was refused: sign in again.");
+    }
+    if (!r.ok) {
+      let detail = r.status + " " + r.statusText;
+      try {
+        const p = await r.json();
+        if (p && p.detail) detail = p.detail;
+      } catch (_) { /* not problem+json */ }
+      throw new ApiError(r.status, detail);
+    }
+    return r;
+  }
+
+  const getJson = async (path) => (await api(path)).json();
+  const getText = async (path) => (await api(path)).text();
+
+  // ---- small DOM helpers ----------------------------------------------------
+
+  function h(tag, attrs = {}, ...children) {
+    const el = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs)) {
+      if (v === undefined || v === null || v === false) continue;
+      if (k === "class") el.className = v;
+      else if (k === "text") el.textContent = v;
+      else if (k.startsWith("on")) el.addEventListener(k.slice(2), v);
+      else el.setAttribute(k, v === true ? "" : v);
+    }
+    for (const c of children.flat()) {
+      if (c === null || c === undefined) continue;
+      el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+    }
+    return el;
+  }
+
+  /// Sets text only when it changed, so polling does not touch the DOM needlessly.
+  function setText(el, text) {
+    if (el && el.textContent !== text) el.textContent = text;
+  }
+
+  function fmt(v, digits = 4) {
+    return typeof v === "number" && isFinite(v) ? v.toFixed(digits) : "–";
+  }
+
+  function duration(ms) {
+    if (!(ms >= 0) || !isFinite(ms)) return "–";
+    const s = Math.round(ms / 1000);
+    if (s < 60) return s + " s";
+    const m = Math.floor(s / 60);
+    if (m < 60) return m + " min " + String(s % 60).padStart(2, "0") + " s";
+    return Math.floor(m / 60) + " h " + String(m % 60).padStart(2, "0") + " min";
+  }
+
+  function ago(ms) {
+    return duration(Date.now() - ms) + " ago";
+  }
+
+  /// Elapsed since submission and the time left at the rate so far.
+  function timing(job) {
+    const end = TERMINAL.has(job.status) ? job.updated_at_ms : Date.now();
+    const elapsed = end - job.created_at_ms;
+    let eta = "–";
+    if (job.status === "completed") eta = "done";
+    else if (!TERMINAL.has(job.status) && job.evaluations > 0 && job.budget_evaluations > job.evaluations) {
+      eta = duration((elapsed * (job.budget_evaluations - job.evaluations)) / job.evaluations);
+    }
+    return { elapsed: duration(elapsed), eta };
+  }
+
+  function best(job, k) {
+    const name = job.objective_names[k] || "f" + (k + 1);
+    const v = job.best_objectives ? job.best_objectives[k] : undefined;
+    return name + " " + fmt(v);
+  }
+
+  function badge(status) {
+    return h("span", { class: "badge " + status, "data-testid": "status", text: status });
+  }
+
+  function progressBar(job) {
+    const bar = h("div", { class: "bar" });
+    const wrap = h("div", { class: "progress", "data-testid": "progress" }, bar);
+    const text = h("div", { class: "progress-text" });
+    const update = (j) => {
+      const w = (100 * Math.max(0, Math.min(1, j.progress))).toFixed(1) + "%";
+      if (bar.style.width !== w) bar.style.width = w;
+      setText(text, j.evaluations + " / " + j.budget_evaluations + " evaluations");
+    };
+    update(job);
+    return { el: h("div", {}, wrap, text), update };
+  }
+
+  /// Parses a server-drawn SVG and puts it into `box`, replacing what was there.
+  function showSvg(box, text) {
+    const doc = new DOMParser().parseFromString(text, "image/svg+xml");
+    const svg = doc.documentElement;
+    if (!svg || svg.nodeName !== "svg") {
+      box.replaceChildren(h("p", { class: "error", text: "The chart could not be read." }));
+      return;
+    }
+    box.classList.remove("loading");
+    box.replaceChildren(document.importNode(svg, true));
+  }
+
+  function download(filename, type, text) {
+    const url = URL.createObjectURL(new Blob([text], { type }));
+    const a = h("a", { href: url, download: filename, hidden: true });
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 10000);
+  }
+
+  /// Runs `tick` now and every POLL_MS until stopped or until it returns false;
+  /// a tick never overlaps the previous one.
+  function poller(tick) {
+    let stopped = false;
+    let timer = null;
+    const run = async () => {
+      if (stopped) return;
+      let again = true;
+      try {
+        again = (await tick()) !== false;
+        setText(document.getElementById("connection"), "");
+      } catch (e) {
+        if (e.status === 401) return;
+        setText(document.getElementById("connection"), "⚠ " + e.message);
+      }
+      if (!stopped && again) timer = setTimeout(run, POLL_MS);
+    };
+    run();
+    return { stop() { stopped = true; clearTimeout(timer); } };
+  }
+
+  // ---- sign-in ----------------------------------------------------------------
+
+  function signInPage(message) {
+    const input = h("input", { id: "token-input", name: "token", type: "password", autocomplete: "off", placeholder: "apex_…", "data-testid": "token-input", required: true });
+    const error = h("p", { id: "sign-in-error", class: "error", role: "alert", "data-testid": "sign-in-error", text: message || "" });
+    const form = h("form", {
+      id: "sign-in-form", "data-testid": "sign-in-form", novalidate: true,
+      onsubmit: async (ev) => {
+        ev.preventDefault();
+        const t = input.value.trim();
+        if (!t) { error.textContent = "Paste a token first."; return; }
+        // Checked with a plain request: `api()` would route away on a 401.
+        try {
+          const r = await fetch("/api/v1/jobs", { headers: { Authorization: "Bearer " + t }, cache: "no-store" });
+          if (r.ok) {
+            sessionStorage.setItem(TOKEN_KEY, t);
+            go("#/jobs");
+          } else if (r.status === 401) {
+            error.textContent = "This token is not known to the coordinator.";
+          } else {
+            let detail = r.status + " " + r.statusText;
+            try { detail = (await r.json()).detail || detail; } catch (_) { /* not problem+json */ }
+            error.textContent = detail;
+          }
+        } catch (e) {
+          error.textContent = "The coordinator cannot be reached: " + e.message;
+        }
+      },
+    },
+      h("label", {}, "Token", input),
+      h("button", { type: "submit", id: "sign-in-button", "data-testid": "sign-in-button", text: "Sign in" }),
+      error);
+    app.replaceChildren(h("div", { class: "card signin", "data-testid": "sign-in-page" },
+      h("h1", { text: "Sign in to Apex" }),
+      h("p", { class: "muted", text: "A token of your team (viewer, submitter or admin). `apex up` prints one, and a link that signs you in." }),
+      form));
+    input.focus();
+    return { stop() {} };
+  }
+
+  // ---- jobs list ----------------------------------------------------------------
+
+  function jobsPage() {
+    const tbody = h("tbody", { id: "jobs-body" });
+    const empty = h("p", { class: "muted", id: "jobs-empty", text: "No jobs yet: submit one below.", hidden: true });
+    const table = h("table", { id: "jobs-table", "data-testid": "jobs-table" },
+      h("thead", {}, h("tr", {},
+        ["Name", "Problem", "Status", "Progress", "Elapsed", "ETA", "Best 1st objective", "Best 2nd objective", "Hypervolume"]
+          .map((t, i) => h("th", { class: i >= 4 ? "num" : undefined, text: t })))),
+      tbody);
+    const rows = new Map();
+
+    function row(job) {
+      const cells = {
+        name: h("a", { class: "job-link", href: "#/jobs/" + job.id, "data-testid": "job-link" }),
+        problem: h("td"),
+        status: h("td"),
+        progress: progressBar(job),
+        elapsed: h("td", { class: "num" }),
+        eta: h("td", { class: "num" }),
+        best1: h("td", { class: "num", "data-testid": "best-1" }),
+        best2: h("td", { class: "num", "data-testid": "best-2" }),
+        hv: h("td", { class: "num", "data-testid": "hypervolume" }),
+      };
+      const tr = h("tr", { class: "job-row", "data-job-id": job.id, "data-job-name": job.name, "data-testid": "job-row" },
+        h("td", {}, cells.name), cells.problem, cells.status, h("td", {}, cells.progress.el),
+        cells.elapsed, cells.eta, cells.best1, cells.best2, cells.hv);
+      let lastStatus = null;
+      const update = (j) => {
+        setText(cells.name, j.name);
+        setText(cells.problem, j.problem.name);
+        if (j.status !== lastStatus) { cells.status.replaceChildren(badge(j.status)); lastStatus = j.status; }
+        cells.progress.update(j);
+        const t = timing(j);
+        setText(cells.elapsed, t.elapsed);
+        setText(cells.eta, t.eta);
+        setText(cells.best1, best(j, 0));
+        setText(cells.best2, best(j, 1));
+        setText(cells.hv, fmt(j.hypervolume));
+      };
+      update(job);
+      return { tr, update };
+    }
+
+    const error = h("p", { id: "submit-error", class: "error", role: "alert", "data-testid": "submit-error" });
+    const done = h("p", { id: "submit-ok", class: "muted", "data-testid": "submit-ok" });
+    const field = (label, input) => h("label", {}, label, input);
+    const inputs = {
+      name: h("input", { id: "submit-name", name: "name", value: "my-job", "data-testid": "submit-name" }),
+      problem: h("select", { id: "submit-problem", name: "problem", "data-testid": "submit-problem" },
+        PROBLEMS.map((p) => h("option", { value: p, text: p, selected: p === "zdt1" }))),
+      population: h("input", { id: "submit-population", name: "population", type: "number", value: "100", "data-testid": "submit-population" }),
+      generations: h("input", { id: "submit-generations", name: "generations", type: "number", value: "50", "data-testid": "submit-generations" }),
+      seed: h("input", { id: "submit-seed", name: "seed", type: "number", value: "1", "data-testid": "submit-seed" }),
+      preset: h("select", { id: "submit-preset", name: "preset" },
+        h("option", { value: "gamultiobj", text: "gamultiobj (paper)" }), h("option", { value: "deb", text: "deb" })),
+    };
+    // `novalidate`: the API's own messages are shown, not the browser's.
+    const form = h("form", {
+      id: "submit-form", class: "inline", novalidate: true, "data-testid": "submit-form",
+      onsubmit: async (ev) => {
+        ev.preventDefault();
+        error.textContent = "";
+        done.textContent = "";
+        const num = (el) => (el.value.trim() === "" ? undefined : Number(el.value));
+        const body = {
+          name: inputs.name.value,
+          problem: { name: inputs.problem.value },
+          algorithm: { population: num(inputs.population), generations: num(inputs.generations), seed: num(inputs.seed), preset: inputs.preset.value },
+        };
+        try {
+          const job = await (await api("/jobs", { method: "POST", body })).json();
+          done.textContent = "Submitted " + job.name + ".";
+          refresh();
+        } catch (e) {
+          error.textContent = e.message;
+        }
+      },
+    },
+      field("Name", inputs.name), field("Problem", inputs.problem), field("Population", inputs.population),
+      field("Generations", inputs.generations), field("Seed", inputs.seed), field("Preset", inputs.preset),
+      h("button", { type: "submit", id: "submit-button", "data-testid": "submit-button", text: "Submit job" }));
+
+    app.replaceChildren(
+      h("h1", { text: "Jobs" }),
+      h("div", { class: "card" }, table, empty),
+      h("div", { class: "card" }, h("h2", { text: "Submit a job" }), form, error, done));
+
+    async function refresh() {
+      const jobs = await getJson("/jobs");
+      const seen = new Set();
+      jobs.forEach((job, i) => {
+        seen.add(job.id);
+        let r = rows.get(job.id);
+        if (!r) { r = row(job); rows.set(job.id, r); } else r.update(job);
+        if (tbody.children[i] !== r.tr) tbody.insertBefore(r.tr, tbody.children[i] || null);
+      });
+      for (const [id, r] of rows) if (!seen.has(id)) { r.tr.remove(); rows.delete(id); }
+      empty.hidden = jobs.length > 0;
+    }
+    return poller(refresh);
+  }
+
+  // ---- one job ------------------------------------------------------------------
+
+  function frontCsv(front) {
+    const head = [...front.objective_names, ...front.metric_names, "violation", ...front.variable_names, "candidate_id"];
+    const lines = [head.join(",")];
+    for (const p of front.points) {
+      lines.push([...p.objectives, ...p.metrics, p.violation, ...p.x, p.candidate_id].join(","));
+    }
+    return lines.join("\n") + "\n";
+  }
+
+  function jobPage(id) {
+    const el = {
+      name: h("h1", { id: "job-name", "data-testid": "job-name", text: "Job" }),
+      status: h("span", { id: "job-status" }),
+      problem: h("span", { class: "v", id: "job-problem" }),
+      generation: h("span", { class: "v", id: "job-generation", "data-testid": "job-generation" }),
+      evaluations: h("span", { class: "v", id: "job-evaluations", "data-testid": "job-evaluations" }),
+      elapsed: h("span", { class: "v", id: "job-elapsed" }),
+      eta: h("span", { class: "v", id: "job-eta" }),
+      hv: h("span", { class: "v", id: "job-hypervolume", "data-testid": "job-hypervolume" }),
+      feasible: h("span", { class: "v", id: "job-feasible", "data-testid": "job-feasible" }),
+      best1: h("span", { class: "v", id: "job-best-1" }),
+      best2: h("span", { class: "v", id: "job-best-2" }),
+      front: h("div", { id: "front-plot", class: "plot loading", "data-testid": "front-plot", text: "Drawing the front…" }),
+      hvPlot: h("div", { id: "hypervolume-plot", class: "plot loading", "data-testid": "hypervolume-plot", text: "Drawing the history…" }),
+      workers: h("tbody", { id: "job-workers", "data-testid": "job-workers" }),
+      error: h("p", { id: "job-error", class: "error", role: "alert", "data-testid": "job-error" }),
+      failure: h("p", { id: "job-failure", class: "error" }),
+    };
+    const fact = (k, v) => h("div", {}, h("span", { class: "k", text: k }), v);
+    let job = null;
+    const action = (verb) => async () => {
+      el.error.textContent = "";
+      try {
+        job = await (await api("/jobs/" + id + "/" + verb, { method: "POST" })).json();
+        showJob();
+        restart();
+      } catch (e) {
+        el.error.textContent = e.status === 403 ? "Your token may only view: " + e.message : e.message;
+      }
+    };
+    const buttons = {
+      pause: h("button", { id: "pause-button", class: "secondary", "data-testid": "pause-button", onclick: action("pause"), text: "Pause" }),
+      resume: h("button", { id: "resume-button", class: "secondary", "data-testid": "resume-button", onclick: action("resume"), text: "Resume" }),
+      cancel: h("button", { id: "cancel-button", class: "danger", "data-testid": "cancel-button", onclick: action("cancel"), text: "Cancel" }),
+    };
+    const downloads = {
+      csv: h("button", {
+        id: "download-front-csv", class: "secondary", "data-testid": "download-front-csv", text: "Front as CSV",
+        onclick: async () => { try { download(job.name + "-front.csv", "text/csv", frontCsv(await getJson("/jobs/" + id + "/front"))); } catch (e) { el.error.textContent = e.message; } },
+      }),
+      json: h("button", {
+        id: "download-front-json", class: "secondary", "data-testid": "download-front-json", text: "Front as JSON",
+        onclick: async () => { try { download(job.name + "-front.json", "application/json", await getText("/jobs/" + id + "/front")); } catch (e) { el.error.textContent = e.message; } },
+      }),
+    };
+    // A click on a front point opens that solution.
+    el.front.addEventListener("click", (ev) => {
+      const spot = ev.target.closest ? ev.target.closest(".hotspot") : null;
+      if (spot) go("#/jobs/" + id + "/solutions/" + spot.getAttribute("data-candidate"));
+    });
+
+    app.replaceChildren(
+      h("p", {}, h("a", { href: "#/jobs", text: "← Jobs" })),
+      h("div", { class: "card" },
+        el.name, el.status,
+        h("div", { class: "facts" },
+          fact("Problem", el.problem), fact("Generation", el.generation), fact("Evaluations", el.evaluations),
+          fact("Elapsed", el.elapsed), fact("ETA", el.eta), fact("Hypervolume", el.hv),
+          fact("Feasible share", el.feasible), fact("Best", el.best1), fact("Best", el.best2)),
+        h("div", { class: "actions" }, buttons.pause, buttons.resume, buttons.cancel, downloads.csv, downloads.json),
+        el.failure, el.error),
+      h("div", { class: "grid2" },
+        h("div", { class: "card" }, h("h2", { text: "Pareto front" }),
+          h("p", { class: "muted", text: "Click a point to see that solution driven on the track." }), el.front),
+        h("div", {},
+          h("div", { class: "card" }, h("h2", { text: "Convergence" }), el.hvPlot),
+          h("div", { class: "card" }, h("h2", { text: "Workers on this problem" }),
+            h("table", { id: "job-workers-table" },
+              h("thead", {}, h("tr", {}, ["Worker", "Status", "Threads", "Evaluations/s"].map((t) => h("th", { text: t })))),
+              el.workers)))));
+
+    let progress = null;
+    function showJob() {
+      setText(el.name, job.name);
+      document.title = job.name + " · Apex";
+      if (el.status.dataset.status !== job.status) { el.status.dataset.status = job.status; el.status.replaceChildren(badge(job.status)); }
+      setText(el.problem, job.problem.name);
+      setText(el.generation, String(job.generation));
+      if (!progress) { progress = progressBar(job); el.evaluations.replaceChildren(progress.el); } else progress.update(job);
+      const t = timing(job);
+      setText(el.elapsed, t.elapsed);
+      setText(el.eta, t.eta);
+      setText(el.hv, fmt(job.hypervolume));
+      setText(el.best1, best(job, 0));
+      setText(el.best2, best(job, 1));
+      setText(el.failure, job.failure || "");
+      buttons.pause.disabled = !(job.status === "running" || job.status === "queued");
+      buttons.resume.disabled = job.status !== "paused";
+      buttons.cancel.disabled = TERMINAL.has(job.status);
+    }
+
+    // The charts change only when a generation is told: redraw on a new key.
+    let chartsKey = null;
+    async function refreshCharts() {
+      const key = job.generation + "/" + job.status;
+      if (key === chartsKey) return;
+      const [front, hv, history] = await Promise.all([
+        getText("/jobs/" + id + "/plots/front.svg"),
+        getText("/jobs/" + id + "/plots/hypervolume.svg"),
+        getJson("/jobs/" + id + "/history"),
+      ]);
+      showSvg(el.front, front);
+      showSvg(el.hvPlot, hv);
+      el.front.dataset.generation = String(job.generation);
+      const last = history[history.length - 1];
+      setText(el.feasible, last ? (100 * last.feasible_share).toFixed(0) + " %" : "–");
+      chartsKey = key;
+    }
+
+    const workerRows = new Map();
+    async function refreshWorkers() {
+      const all = await getJson("/workers");
+      const mine = all.filter((w) => w.problems.includes(job.problem.name.toLowerCase()));
+      const seen = new Set();
+      mine.forEach((w) => {
+        seen.add(w.id);
+        let r = workerRows.get(w.id);
+        if (!r) {
+          r = { tr: h("tr", { class: "job-worker-row", "data-worker-id": w.id }), cells: [h("td"), h("td"), h("td", { class: "num" }), h("td", { class: "num" })] };
+          r.tr.append(...r.cells);
+          el.workers.append(r.tr);
+          workerRows.set(w.id, r);
+        }
+        setText(r.cells[0], w.name);
+        setText(r.cells[1], w.alive ? "alive" : "lost");
+        setText(r.cells[2], String(w.threads));
+        setText(r.cells[3], fmt(w.evaluations_per_s, 1));
+      });
+      for (const [wid, r] of workerRows) if (!seen.has(wid)) { r.tr.remove(); workerRows.delete(wid); }
+    }
+
+    let poll = { stop() {} };
+    function restart() {
+      poll.stop();
+      poll = poller(async () => {
+        job = await getJson("/jobs/" + id);
+        showJob();
+        await Promise.all([refreshCharts(), refreshWorkers()]);
+        // Poll while the job can still change; a finished job is drawn once.
+        return !TERMINAL.has(job.status);
+      });
+    }
+    restart();
+    return { stop() { poll.stop(); } };
+  }
+
+  // ---- one solution ---------------------------------------------------------------
+
+  function solutionPage(id, candidate) {
+    const base = "/jobs/" + id + "/solutions/" + candidate;
+    const plot = (pid, what) => h("div", { id: pid, class: "plot loading", "data-testid": pid, text: "Simulating " + what + "…" });
+    const el = {
+      title: h("h1", { id: "solution-title", "data-testid": "solution-title", text: "Solution " + candidate }),
+      summary: h("div", { class: "facts", id: "solution-summary", "data-testid": "solution-summary" }),
+      track: plot("track-map-plot", "the path on the track"),
+      time: plot("time-histories-plot", "the time histories"),
+      gg: plot("gg-diagram-plot", "the gg-diagram"),
+      vars: h("tbody", { id: "variables-body" }),
+      error: h("p", { id: "solution-error", class: "error", role: "alert", "data-testid": "solution-error" }),
+    };
+    let jobName = "job";
+    const csv = h("button", {
+      id: "download-timeseries", class: "secondary", "data-testid": "download-timeseries", text: "Time series as CSV",
+      onclick: async () => { try { download(jobName + "-solution-" + candidate + ".csv", "text/csv", await getText(base + "/timeseries")); } catch (e) { el.error.textContent = e.message; } },
+    });
+    app.replaceChildren(
+      h("p", {}, h("a", { href: "#/jobs/" + id, id: "back-to-job", text: "← Job" })),
+      h("div", { class: "card" }, el.title, el.summary, h("div", { class: "actions" }, csv), el.error),
+      h("div", { class: "grid2" },
+        h("div", { class: "card" }, h("h2", { text: "Path on the track (against the baseline)" }), el.track),
+        h("div", { class: "card" }, h("h2", { text: "gg-diagram" }), el.gg)),
+      h("div", { class: "card" }, h("h2", { text: "Driver actions and motion states" }), el.time),
+      h("div", { class: "card" }, h("h2", { text: "Decision variables" }),
+        h("table", { id: "variables-table", "data-testid": "variables-table" },
+          h("thead", {}, h("tr", {}, ["Variable", "Unit", "Solution", "Baseline", "Change", "Lower", "Upper", "Within the bounds"]
+            .map((t, i) => h("th", { class: i >= 2 && i <= 6 ? "num" : undefined, text: t })))),
+          el.vars)));
+
+    let alive = true;
+    const fail = (box) => (e) => {
+      if (!alive) return;
+      box.classList.remove("loading");
+      box.replaceChildren(h("p", { class: "error", text: e.message }));
+    };
+    (async () => {
+      try {
+        const [job, ev] = await Promise.all([getJson("/jobs/" + id), getJson("/jobs/" + id + "/evaluations/" + candidate)]);
+        if (!alive) return;
+        jobName = job.name;
+        document.title = job.name + " · solution " + candidate + " · Apex";
+        setText(el.title, job.name + " · solution " + candidate);
+        const e = ev.evaluation;
+        const facts = [["Generation", String(ev.generation)], ["Status", ev.status]];
+        if (e) {
+          job.objective_names.forEach((n, k) => facts.push([n, fmt(e.objectives[k])]));
+          facts.push(["Violation", fmt(e.violation, 3)]);
+          if (job.problem.name === "corner" && e.metrics.length >= 2) {
+            facts.push(["Section time tAC", fmt(e.metrics[0], 3) + " s"], ["Exit speed vC", fmt(e.metrics[1], 2) + " km/h"]);
+          }
+          if (e.failure) facts.push(["Why infeasible", e.failure]);
+        }
+        el.summary.replaceChildren(...facts.map(([k, v]) => h("div", {}, h("span", { class: "k", text: k }), h("span", { class: "v", text: v }))));
+      } catch (err) { if (alive) el.error.textContent = err.message; }
+    })();
+    (async () => {
+      try {
+        const rows = await getJson(base + "/variables");
+        if (!alive) return;
+        el.vars.replaceChildren(...rows.map((r) => {
+          const change = typeof r.baseline === "number" ? r.value - r.baseline : null;
+          const inside = r.value >= r.lower && r.value <= r.upper;
+          const span = r.upper - r.lower;
+          const at = (v) => (span > 0 ? (100 * Math.max(0, Math.min(1, (v - r.lower) / span))).toFixed(1) + "%" : "50%");
+          const bar = h("div", { class: "value-bar", title: "lower … upper" },
+            typeof r.baseline === "number" ? h("span", { class: "mark base", style: "left:" + at(r.baseline) }) : null,
+            h("span", { class: "mark sol", style: "left:" + at(r.value) }));
+          return h("tr", { class: "variable-row", "data-variable": r.name },
+            h("td", { text: r.name }), h("td", { text: r.unit }),
+            h("td", { class: "num", text: fmt(r.value) }), h("td", { class: "num", text: fmt(r.baseline) }),
+            h("td", { class: "num", text: change === null ? "–" : (change >= 0 ? "+" : "") + fmt(change) }),
+            h("td", { class: "num", text: fmt(r.lower) }), h("td", { class: "num", text: fmt(r.upper) }),
+            h("td", {}, bar, inside ? null : h("span", { class: "error", text: " outside" })));
+        }));
+      } catch (err) { if (alive) el.error.textContent = err.message; }
+    })();
+    // The track map first: it simulates (and caches) the baseline and the
+    // solution, so the other two figures only draw.
+    (async () => {
+      try {
+        const track = await getText(base + "/plots/track_map.svg");
+        if (!alive) return;
+        showSvg(el.track, track);
+      } catch (e) { fail(el.track)(e); }
+      getText(base + "/plots/time_histories.svg").then((t) => alive && showSvg(el.time, t), fail(el.time));
+      getText(base + "/plots/gg_diagram.svg").then((t) => alive && showSvg(el.gg, t), fail(el.gg));
+    })();
+    return { stop() { alive = false; } };
+  }
+
+  // ---- workers ----------------------------------------------------------------------
+
+  function workersPage() {
+    const tbody = h("tbody", { id: "workers-body" });
+    const empty = h("p", { class: "muted", id: "workers-empty", text: "No worker has registered yet.", hidden: true });
+    app.replaceChildren(
+      h("h1", { text: "Workers" }),
+      h("div", { class: "card" },
+        h("table", { id: "workers-table", "data-testid": "workers-table" },
+          h("thead", {}, h("tr", {}, ["Name", "Status", "Threads", "Evaluations", "Evaluations/s", "Last seen", "Problems"]
+            .map((t, i) => h("th", { class: i >= 2 && i <= 4 ? "num" : undefined, text: t })))),
+          tbody),
+        empty));
+    const rows = new Map();
+    return poller(async () => {
+      const workers = await getJson("/workers");
+      const seen = new Set();
+      workers.forEach((w, i) => {
+        seen.add(w.id);
+        let r = rows.get(w.id);
+        if (!r) {
+          const cells = [h("td"), h("td"), h("td", { class: "num" }), h("td", { class: "num" }), h("td", { class: "num" }), h("td"), h("td")];
+          r = { tr: h("tr", { class: "worker-row", "data-worker-id": w.id, "data-testid": "worker-row" }, ...cells), cells, state: null };
+          rows.set(w.id, r);
+        }
+        const state = w.alive ? "alive" : "lost";
+        if (r.state !== state) { r.cells[1].replaceChildren(h("span", { class: "badge " + state, "data-testid": "worker-status", text: state })); r.state = state; }
+        setText(r.cells[0], w.name);
+        setText(r.cells[2], String(w.threads));
+        setText(r.cells[3], String(w.evaluations));
+        setText(r.cells[4], fmt(w.evaluations_per_s, 1));
+        setText(r.cells[5], ago(w.last_seen_ms));
+        setText(r.cells[6], w.problems.join(", "));
+        if (tbody.children[i] !== r.tr) tbody.insertBefore(r.tr, tbody.children[i] || null);
+      });
+      for (const [id, r] of rows) if (!seen.has(id)) { r.tr.remove(); rows.delete(id); }
+      empty.hidden = workers.length > 0;
+    });
+  }
+
+  // ---- routing ----------------------------------------------------------------------
+
+  function go(hash) {
+    if (location.hash === hash) route();
+    else location.hash = hash;
+  }
+
+  function route() {
+    page.stop();
+    takeTokenFromFragment();
+    const signedIn = token() !== "";
+    document.getElementById("nav").hidden = !signedIn;
+    document.getElementById("sign-out").hidden = !signedIn;
+    setText(document.getElementById("connection"), "");
+    const path = location.hash.replace(/^#/, "") || "/jobs";
+    const parts = path.split("/").filter(Boolean).map(decodeURIComponent);
+    for (const a of document.querySelectorAll("[data-nav]")) a.classList.toggle("active", a.dataset.nav === parts[0]);
+    document.title = "Apex";
+    window.scrollTo(0, 0);
+    if (!signedIn || parts[0] === "sign-in") {
+      page = signInPage();
+      return;
+    }
+    if (parts[0] === "jobs" && parts.length === 1) page = jobsPage();
+    else if (parts[0] === "jobs" && parts.length === 2) page = jobPage(parts[1]);
+    else if (parts[0] === "jobs" && parts.length === 4 && parts[2] === "solutions") page = solutionPage(parts[1], parts[3]);
+    else if (parts[0] === "workers") page = workersPage();
+    else {
+      app.replaceChildren(h("h1", { text: "Not found" }), h("p", {}, "No page at ", h("code", { text: path }), ". ", h("a", { href: "#/jobs", text: "Jobs" })));
+      page = { stop() {} };
+    }
+  }
+
+  document.getElementById("sign-out").addEventListener("click", () => {
+    sessionStorage.removeItem(TOKEN_KEY);
+    go("#/sign-in");
+  });
+  window.addEventListener("hashchange", route);
+  route();
+})();

@@ -1,0 +1,659 @@
+//! The dashboard in a real browser: `apex up --demo` on a free port, headless
+//! Chromium driven over W3C WebDriver (Debian's `chromium` and
+//! `chromium-driver`), from signing in to a solution's figures.
+//!
+//! The WebDriver client is a few HTTP calls over `reqwest` rather than a
+//! WebDriver crate: it needs a dozen commands, and the HTTP stack is built
+//! already. Screenshots of every page land in `target/dashboard-screenshots/`
+//! for a person to look at. Without Chromium the test skips with a message,
+//! except on CI (`CI=true`), where it fails.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use base64::Engine as _;
+use serde_json::{json, Value};
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+/// The W3C name of an element reference in WebDriver answers.
+const ELEMENT_KEY: &str = "element-6066-11e4-a52e-4f735466cecf";
+
+/// Kills every process it holds when dropped, also when an assertion fails,
+/// and the browser chromedriver started (found by its private profile folder:
+/// chromedriver puts Chromium in a process group of its own, so killing the
+/// driver would leave the browser running).
+struct Processes(Vec<(&'static str, Child)>, Option<PathBuf>);
+
+impl Processes {
+    fn stop_gracefully(&mut self, name: &str) -> Option<std::process::ExitStatus> {
+        let (_, child) = self.0.iter_mut().find(|(n, _)| *n == name)?;
+        let _ = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        None
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        if let Some(profile) = &self.1 {
+            kill_processes_using(profile);
+        }
+    }
+}
+
+/// Kills the processes whose command line names `profile` (this test's own
+/// Chromium, and nothing else: the folder is a fresh temporary one).
+fn kill_processes_using(profile: &Path) {
+    let needle = format!("--user-data-dir={}", profile.display());
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return;
+    };
+    for entry in entries.filter_map(Result::ok) {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|n| n.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        if String::from_utf8_lossy(&cmdline).contains(&needle) {
+            let _ = Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status();
+        }
+    }
+}
+
+/// The lines a process prints, read on a thread so its pipe never fills.
+fn read_lines(out: impl std::io::Read + Send + 'static) -> std::sync::mpsc::Receiver<String> {
+    use std::io::BufRead;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+fn screenshot_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target"));
+    let dir = target.join("dashboard-screenshots");
+    std::fs::create_dir_all(&dir).expect("screenshot folder");
+    dir
+}
+
+/// A W3C WebDriver session.
+struct Browser {
+    http: reqwest::Client,
+    session: String,
+    base: String,
+}
+
+impl Browser {
+    async fn call(&self, method: reqwest::Method, path: &str, body: Option<Value>) -> Value {
+        let url = format!("{}/session/{}{}", self.base, self.session, path);
+        let mut req = self.http.request(method, &url);
+        if let Some(b) = body {
+            req = req.json(&b);
+        }
+        let r = req.send().await.expect("webdriver request");
+        let v: Value = r.json().await.expect("webdriver answer");
+        let value = v.get("value").cloned().unwrap_or(Value::Null);
+        if let Some(err) = value.get("error") {
+            panic!("webdriver {path}: {err}: {}", value["message"]);
+        }
+        value
+    }
+
+    async fn goto(&self, url: &str) {
+        self.call(reqwest::Method::POST, "/url", Some(json!({ "url": url })))
+            .await;
+    }
+
+    async fn js(&self, script: &str) -> Value {
+        self.call(
+            reqwest::Method::POST,
+            "/execute/sync",
+            Some(json!({ "script": script, "args": [] })),
+        )
+        .await
+    }
+
+    /// Evaluates `script` (a function body returning a value) until it gives
+    /// something other than null/false/0/"", or panics after `timeout`.
+    async fn wait(&self, what: &str, script: &str, timeout: Duration) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let v = self.js(script).await;
+            let ok = match &v {
+                Value::Null => false,
+                Value::Bool(b) => *b,
+                Value::Number(n) => n.as_f64().unwrap_or(0.0) != 0.0,
+                Value::String(s) => !s.is_empty(),
+                _ => true,
+            };
+            if ok {
+                return v;
+            }
+            if Instant::now() > deadline {
+                let page = self
+                    .js("return document.getElementById('app').innerText.slice(0, 2000)")
+                    .await;
+                panic!("timed out waiting for {what}; the page shows:\n{page}");
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    async fn find(&self, css: &str) -> String {
+        let v = self
+            .call(
+                reqwest::Method::POST,
+                "/element",
+                Some(json!({ "using": "css selector", "value": css })),
+            )
+            .await;
+        v[ELEMENT_KEY]
+            .as_str()
+            .unwrap_or_else(|| panic!("no element {css}: {v}"))
+            .to_owned()
+    }
+
+    async fn click(&self, css: &str) {
+        let el = self.find(css).await;
+        self.call(
+            reqwest::Method::POST,
+            &format!("/element/{el}/click"),
+            Some(json!({})),
+        )
+        .await;
+    }
+
+    async fn type_into(&self, css: &str, text: &str) {
+        let el = self.find(css).await;
+        self.call(
+            reqwest::Method::POST,
+            &format!("/element/{el}/clear"),
+            Some(json!({})),
+        )
+        .await;
+        self.call(
+            reqwest::Method::POST,
+            &format!("/element/{el}/value"),
+            Some(json!({ "text": text })),
+        )
+        .await;
+    }
+
+    async fn screenshot(&self, name: &str) {
+        let v = self.call(reqwest::Method::GET, "/screenshot", None).await;
+        let png = base64::engine::general_purpose::STANDARD
+            .decode(v.as_str().expect("base64 screenshot"))
+            .expect("png");
+        let path = screenshot_dir().join(name);
+        std::fs::write(&path, png).expect("write screenshot");
+        eprintln!("screenshot: {}", path.display());
+    }
+
+    async fn close(&self) {
+        let _ = self
+            .http
+            .delete(format!("{}/session/{}", self.base, self.session))
+            .send()
+            .await;
+    }
+}
+
+async fn wait_http_ok(http: &reqwest::Client, url: &str, timeout: Duration) {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Ok(r) = http.get(url).send().await {
+            if r.status().is_success() {
+                return;
+            }
+        }
+        assert!(Instant::now() < deadline, "{url} did not answer in time");
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+}
+
+/// Counts the drawing elements and finds the axis texts of the SVG inside `box_id`.
+fn svg_stats(box_id: &str) -> String {
+    format!(
+        "const s = document.querySelector('#{box_id} svg'); if (!s) return null; \
+         return {{ lines: s.querySelectorAll('polyline, path, line').length, \
+                   circles: s.querySelectorAll('circle').length, \
+                   texts: Array.from(s.querySelectorAll('text')).map(t => t.textContent), \
+                   width: s.getBoundingClientRect().width }};"
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_in_headless_chromium() {
+    if !Path::new(CHROMIUM).exists() || !Path::new(CHROMEDRIVER).exists() {
+        let msg = format!(
+            "{CHROMIUM} or {CHROMEDRIVER} is missing (apt-get install chromium chromium-driver)"
+        );
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("{msg}");
+        }
+        eprintln!("skipping the browser test: {msg}");
+        return;
+    }
+    let started = Instant::now();
+    let data = tempfile::tempdir().expect("data dir");
+    let profile = tempfile::tempdir().expect("chromium profile");
+    let downloads = tempfile::tempdir().expect("downloads");
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let mut procs = Processes(Vec::new(), Some(profile.path().to_path_buf()));
+    let apex = Command::new(env!("CARGO_BIN_EXE_apex"))
+        .args(["up", "--demo", "--threads", "2", "--bind"])
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--data")
+        .arg(data.path())
+        .env_remove("APEX_ADMIN_TOKEN")
+        .env_remove("APEX_BIND")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start apex up");
+    let mut apex = apex;
+    let banner = read_lines(apex.stdout.take().expect("stdout"));
+    procs.0.push(("apex", apex));
+    let driver_port = free_port();
+    let driver = Command::new(CHROMEDRIVER)
+        .arg(format!("--port={driver_port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start chromedriver");
+    procs.0.push(("chromedriver", driver));
+
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(30))
+        .build()
+        .expect("client");
+    wait_http_ok(&http, &format!("{base}/healthz"), Duration::from_secs(60)).await;
+    let token = std::fs::read_to_string(data.path().join("admin-token"))
+        .expect("apex up keeps its token in DIR/admin-token")
+        .trim()
+        .to_owned();
+    // The banner names the one-click URL with the same token.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let url_line = loop {
+        let line = banner
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .expect("apex up prints the dashboard URL");
+        if line.trim_start().starts_with("Dashboard") {
+            break line;
+        }
+    };
+    assert!(
+        url_line.contains(&format!("{base}/#token={token}")),
+        "{url_line}"
+    );
+    let driver_base = format!("http://127.0.0.1:{driver_port}");
+    wait_http_ok(
+        &http,
+        &format!("{driver_base}/status"),
+        Duration::from_secs(30),
+    )
+    .await;
+
+    let caps = json!({ "capabilities": { "alwaysMatch": {
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": CHROMIUM,
+            "args": [
+                "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-background-networking", "--disable-extensions", "--no-first-run",
+                format!("--user-data-dir={}", profile.path().display()),
+                "--window-size=1400,1000"
+            ],
+            "prefs": {
+                "download.default_directory": downloads.path().display().to_string(),
+                "download.prompt_for_download": false
+            }
+        }
+    }}});
+    let session: Value = http
+        .post(format!("{driver_base}/session"))
+        .json(&caps)
+        .send()
+        .await
+        .expect("new session")
+        .json()
+        .await
+        .expect("session answer");
+    let session_id = session["value"]["sessionId"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no session: {session}"))
+        .to_owned();
+    let b = Browser {
+        http: http.clone(),
+        session: session_id,
+        base: driver_base.clone(),
+    };
+    // Headless Chromium saves downloads only when told where.
+    b.call(
+        reqwest::Method::POST,
+        "/goog/cdp/execute",
+        Some(json!({ "cmd": "Browser.setDownloadBehavior", "params": {
+            "behavior": "allow", "downloadPath": downloads.path().display().to_string() } })),
+    )
+    .await;
+
+    // Sign in with the token.
+    b.goto(&format!("{base}/")).await;
+    b.wait(
+        "the sign-in form",
+        "return document.querySelector('#sign-in-form') !== null",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.screenshot("01-sign-in.png").await;
+    b.type_into("#token-input", "not-a-token").await;
+    b.click("#sign-in-button").await;
+    b.wait(
+        "a refused token",
+        "return document.querySelector('#sign-in-error').textContent",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.type_into("#token-input", &token).await;
+    b.click("#sign-in-button").await;
+
+    // The jobs list with both demo jobs.
+    let names = b
+        .wait(
+            "both demo jobs in the list",
+            "const r = Array.from(document.querySelectorAll('tr.job-row')).map(r => r.dataset.jobName); \
+             return r.length >= 2 ? r : null;",
+            Duration::from_secs(20),
+        )
+        .await;
+    let names: Vec<&str> = names
+        .as_array()
+        .expect("names")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert!(
+        names.contains(&"paper-corner") && names.contains(&"zdt1-demo"),
+        "{names:?}"
+    );
+    b.wait(
+        "a progress bar moving",
+        "return Array.from(document.querySelectorAll('tr.job-row .progress .bar')).some(b => parseFloat(b.style.width) > 0)",
+        Duration::from_secs(30),
+    )
+    .await;
+    // The submit form shows the API's validation message.
+    b.type_into("#submit-population", "1").await;
+    b.click("#submit-button").await;
+    let detail = b
+        .wait(
+            "the API's validation message",
+            "return document.querySelector('#submit-error').textContent",
+            Duration::from_secs(10),
+        )
+        .await;
+    assert!(
+        detail.as_str().unwrap_or_default().contains("population"),
+        "{detail}"
+    );
+    b.screenshot("02-jobs.png").await;
+
+    // The corner job: the front grows between two looks.
+    b.click("tr.job-row[data-job-name='paper-corner'] a.job-link")
+        .await;
+    let first = b
+        .wait(
+            "the front with hotspots",
+            "const s = document.querySelectorAll('#front-plot svg circle.hotspot'); \
+             const g = document.querySelector('#front-plot').dataset.generation; \
+             return s.length > 0 && g !== undefined ? { hotspots: s.length, generation: +g, \
+               evaluations: document.querySelector('#job-evaluations').textContent } : null;",
+            Duration::from_secs(30),
+        )
+        .await;
+    let later = b
+        .wait(
+            "the front of a later generation",
+            &format!(
+                "const g = +document.querySelector('#front-plot').dataset.generation; \
+                 const s = document.querySelectorAll('#front-plot svg circle.hotspot').length; \
+                 return g > {} ? {{ hotspots: s, generation: g, \
+                   evaluations: document.querySelector('#job-evaluations').textContent }} : null;",
+                first["generation"]
+            ),
+            Duration::from_secs(30),
+        )
+        .await;
+    let evals = |v: &Value| -> u64 {
+        v["evaluations"]
+            .as_str()
+            .and_then(|t| t.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0)
+    };
+    assert!(
+        evals(&later) > evals(&first),
+        "evaluations grow: {first} → {later}"
+    );
+    let front = b.js(&svg_stats("front-plot")).await;
+    let texts = front["texts"].to_string();
+    assert!(
+        texts.contains("w1 = tAC") && texts.contains("w2 = vC"),
+        "axis titles: {texts}"
+    );
+    let hv = b
+        .wait(
+            "the convergence chart",
+            &svg_stats("hypervolume-plot"),
+            Duration::from_secs(10),
+        )
+        .await;
+    assert!(hv["lines"].as_u64().unwrap_or(0) > 4, "{hv}");
+    assert!(hv["texts"].to_string().contains("generation"), "{hv}");
+    b.wait(
+        "the feasible share",
+        "return document.querySelector('#job-feasible').textContent.includes('%')",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.wait(
+        "the workers on the job",
+        "return document.querySelectorAll('#job-workers tr').length",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.screenshot("03-job.png").await;
+
+    // Pause and resume from the page (the admin token may submit).
+    b.click("#pause-button").await;
+    b.wait(
+        "the job paused",
+        "return document.querySelector('#job-status').dataset.status === 'paused'",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.click("#resume-button").await;
+    b.wait(
+        "the job running again",
+        "return ['running', 'completed'].includes(document.querySelector('#job-status').dataset.status)",
+        Duration::from_secs(10),
+    )
+    .await;
+
+    // Download the front as CSV.
+    b.click("#download-front-csv").await;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let csv = loop {
+        let found = std::fs::read_dir(downloads.path())
+            .expect("downloads")
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .find(|p| p.extension().is_some_and(|x| x == "csv"));
+        if let Some(p) = found {
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            if text.ends_with('\n') {
+                break text;
+            }
+        }
+        assert!(Instant::now() < deadline, "no CSV was downloaded");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert!(csv.starts_with("w1,w2"), "{}", &csv[..csv.len().min(200)]);
+    assert!(csv.lines().count() >= 2, "a header and at least one point");
+
+    // Click a front point: its solution page with the figures.
+    b.click("#front-plot svg circle.hotspot").await;
+    let hash = b
+        .wait(
+            "the solution page",
+            "return location.hash.includes('/solutions/') ? location.hash : null",
+            Duration::from_secs(10),
+        )
+        .await;
+    eprintln!("solution page {hash}");
+    let track = b
+        .wait(
+            "the track map",
+            &svg_stats("track-map-plot"),
+            Duration::from_secs(30),
+        )
+        .await;
+    assert!(track["lines"].as_u64().unwrap_or(0) > 8, "{track}");
+    assert!(track["texts"].to_string().contains("baseline"), "{track}");
+    let times = b
+        .wait(
+            "the time histories",
+            &svg_stats("time-histories-plot"),
+            Duration::from_secs(30),
+        )
+        .await;
+    assert!(times["lines"].as_u64().unwrap_or(0) > 16, "{times}");
+    let t = times["texts"].to_string();
+    for axis in ["t [s]", "vx [km/h]", "ay [m/s²]"] {
+        assert!(t.contains(axis), "axis {axis} in {t}");
+    }
+    let gg = b
+        .wait(
+            "the gg-diagram",
+            &svg_stats("gg-diagram-plot"),
+            Duration::from_secs(30),
+        )
+        .await;
+    assert!(gg["lines"].as_u64().unwrap_or(0) > 2, "{gg}");
+    let variables = b
+        .wait(
+            "the decision variables",
+            "return document.querySelectorAll('#variables-table tr.variable-row').length",
+            Duration::from_secs(10),
+        )
+        .await;
+    assert!(variables.as_u64().unwrap_or(0) >= 19, "{variables}");
+    b.js("window.scrollTo(0, 0)").await;
+    b.screenshot("04-solution.png").await;
+
+    // Workers: alive, threads, rate.
+    b.click("a[data-testid='nav-workers']").await;
+    let worker = b
+        .wait(
+            "the worker row",
+            "const r = document.querySelector('tr.worker-row'); \
+             return r ? Array.from(r.cells).map(c => c.textContent) : null;",
+            Duration::from_secs(10),
+        )
+        .await;
+    assert_eq!(worker[1], "alive", "{worker}");
+    assert_eq!(worker[2], "2", "threads: {worker}");
+    b.screenshot("05-workers.png").await;
+
+    // Sign out: back to the form, and the token is gone from the tab.
+    b.click("#sign-out").await;
+    b.wait(
+        "the sign-in form after signing out",
+        "return document.querySelector('#sign-in-form') !== null && !sessionStorage.getItem('apex.token')",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.close().await;
+
+    // Ctrl-C/SIGTERM stops `apex up` cleanly.
+    let status = procs
+        .stop_gracefully("apex")
+        .expect("apex up stops on SIGTERM");
+    assert!(status.success(), "apex up exit status {status}");
+
+    // Starting again on the same folder keeps the token, resumes the jobs
+    // and does not submit the demo jobs twice.
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let again = Command::new(env!("CARGO_BIN_EXE_apex"))
+        .args(["up", "--demo", "--threads", "1", "--bind"])
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--data")
+        .arg(data.path())
+        .env_remove("APEX_ADMIN_TOKEN")
+        .env_remove("APEX_BIND")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("restart apex up");
+    procs.0.push(("apex-again", again));
+    wait_http_ok(&http, &format!("{base}/healthz"), Duration::from_secs(60)).await;
+    let jobs: Vec<apex_proto::JobView> = http
+        .get(format!("{base}/api/v1/jobs"))
+        .bearer_auth(&token)
+        .send()
+        .await
+        .expect("jobs after the restart")
+        .json()
+        .await
+        .expect("job list");
+    let mut names: Vec<&str> = jobs.iter().map(|j| j.name.as_str()).collect();
+    names.sort_unstable();
+    assert_eq!(names, ["paper-corner", "zdt1-demo"], "no second demo");
+    let corner = jobs
+        .iter()
+        .find(|j| j.name == "paper-corner")
+        .expect("corner");
+    assert!(corner.evaluations >= evals(&later), "{corner:?}");
+    let status = procs
+        .stop_gracefully("apex-again")
+        .expect("apex up stops on SIGTERM");
+    assert!(status.success(), "apex up exit status {status}");
+    let elapsed = started.elapsed();
+    eprintln!("browser test took {elapsed:?}");
+    assert!(elapsed < Duration::from_secs(110), "took {elapsed:?}");
+}
