@@ -27,7 +27,8 @@
 //! all 1000 wake at once. The latency of a grant is the time from the moment
 //! the generation's work became available (taken as the first grant of that
 //! generation any worker saw) — or from the request, if it came later — to
-//! this worker's grant. Reported: p50, p99 and max over all grants of all
+//! the arrival of this worker's grant (its headers: the client's own parsing
+//! of the body, on the same two cores, is not the coordinator's latency). Reported: p50, p99 and max over all grants of all
 //! generations, and the number of requests that found nothing.
 
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -261,6 +262,17 @@ impl Client {
 
     /// `None` on 204 (nothing within the wait).
     async fn lease(&self, worker: uuid::Uuid, max: u32, wait_ms: u64) -> Option<LeaseGrant> {
+        self.lease_timed(worker, max, wait_ms).await.0
+    }
+
+    /// [`Client::lease`], and when the answer's headers arrived (the
+    /// coordinator's latency, without this client's parsing of the body).
+    async fn lease_timed(
+        &self,
+        worker: uuid::Uuid,
+        max: u32,
+        wait_ms: u64,
+    ) -> (Option<LeaseGrant>, Instant) {
         let r = self
             .http
             .post(format!("{}/workers/{worker}/lease", self.base))
@@ -272,9 +284,10 @@ impl Client {
             .send()
             .await
             .expect("lease");
+        let answered = Instant::now();
         match r.status() {
-            reqwest::StatusCode::OK => Some(r.json().await.expect("grant")),
-            reqwest::StatusCode::NO_CONTENT => None,
+            reqwest::StatusCode::OK => (Some(r.json().await.expect("grant")), answered),
+            reqwest::StatusCode::NO_CONTENT => (None, answered),
             s => panic!("lease: {s}: {}", r.text().await.unwrap_or_default()),
         }
     }
@@ -453,9 +466,8 @@ fn long_poll(engine: Engine) {
             tasks.push(tokio::spawn(async move {
                 while !*stop.borrow() {
                     let asked = Instant::now();
-                    match client.lease(worker, BATCH, 20_000).await {
-                        Some(grant) => {
-                            let got = Instant::now();
+                    match client.lease_timed(worker, BATCH, 20_000).await {
+                        (Some(grant), got) => {
                             let generation = grant.items.first().map_or(0, |i| i.generation);
                             let generation = usize::try_from(generation).unwrap_or(0);
                             if let Ok(mut f) = first_grant.lock() {
@@ -468,7 +480,7 @@ fn long_poll(engine: Engine) {
                             }
                             client.report(worker, &grant).await;
                         }
-                        None => {
+                        (None, _) => {
                             empty.fetch_add(1, Ordering::Relaxed);
                         }
                     }

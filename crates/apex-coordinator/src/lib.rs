@@ -18,6 +18,7 @@
 
 mod auth;
 mod config;
+mod dispatch;
 pub mod driver;
 mod error;
 mod extract;

@@ -491,15 +491,13 @@ pub async fn lease(
         tokio::pin!(notified);
         notified.as_mut().enable();
         let lease = state
-            .store
-            .lease_batch_for(
+            .leases
+            .lease(apex_store::LeaseAsk {
                 worker,
                 team,
-                req.max_candidates as usize,
-                state.config.lease_ms(),
-                &problems,
-                now_ms(),
-            )
+                max_n: req.max_candidates as usize,
+                problems: problems.clone(),
+            })
             .await?;
         if let Some(lease) = lease {
             let mut items = Vec::with_capacity(lease.items.len());
@@ -629,8 +627,12 @@ pub async fn report(
         });
     }
     let outcome = state
-        .store
-        .report(lease, WorkerId(req.worker_id), &items, now_ms())
+        .reports
+        .report(apex_store::ReportAsk {
+            lease,
+            worker: WorkerId(req.worker_id),
+            results: items,
+        })
         .await?;
     if !outcome.completed_generations.is_empty() {
         state.driver.poke.notify_one();

@@ -160,8 +160,12 @@ impl Application {
             })?
             .port();
         let (shutdown_tx, shutdown_rx) = watch::channel(false);
+        let leases = crate::dispatch::LeaseDispatcher::start(store.clone(), config.lease_ms());
+        let reports = crate::dispatch::ReportDispatcher::start(store.clone());
         let state = AppState {
             store,
+            leases,
+            reports,
             config: Arc::new(config),
             admin_team,
             problems: ProblemCache::default(),

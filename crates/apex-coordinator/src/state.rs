@@ -26,6 +26,10 @@ pub struct AppState {
     pub workers: Arc<Mutex<HashMap<WorkerId, Vec<String>>>>,
     /// Last sample of the evaluation counter, for evaluations per second.
     pub rate: Arc<Mutex<Option<(Instant, u64, f64)>>>,
+    /// Serves lease requests together (see `dispatch.rs`).
+    pub leases: crate::dispatch::LeaseDispatcher,
+    /// Serves reports together on SQLite (see `dispatch.rs`).
+    pub reports: crate::dispatch::ReportDispatcher,
     /// Simulated traces of the dashboard's solution figures.
     pub figures: crate::plots::FigureCache,
 }

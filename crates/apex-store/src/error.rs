@@ -46,6 +46,11 @@ pub enum StoreError {
 }
 
 impl StoreError {
+    /// The store is closing (the server shuts down): a fault, like a closed pool.
+    pub fn closed() -> StoreError {
+        StoreError::Database(sqlx::Error::PoolClosed)
+    }
+
     /// `true` when trying again may succeed: a lock timeout on SQLite, a
     /// serialisation failure or deadlock on PostgreSQL, a lost connection.
     pub fn is_transient(&self) -> bool {

@@ -489,6 +489,20 @@ impl Store {
         dispatch!(self.lease_batch(worker, team, max_n, lease_ms, problems, now))
     }
 
+    /// Serves many workers' asks at once: one transaction, a few statements,
+    /// one commit — a herd of long-polling workers woken by a new generation
+    /// costs about what one lease does. Asks are served in order; each answer
+    /// is what [`Store::lease_batch_for`] would have given it at that point
+    /// (`Err(NotFound)` for an unknown worker). An invalid ask fails the call.
+    pub async fn lease_many(
+        &self,
+        asks: &[LeaseAsk],
+        lease_ms: i64,
+        now: i64,
+    ) -> Result<Vec<Result<Option<Lease>>>> {
+        dispatch!(self.lease_many(asks, lease_ms, now))
+    }
+
     /// Moves the lease's deadline to `now + lease_ms` (never earlier than it
     /// was); returns the deadline.
     pub async fn extend_lease(
@@ -524,6 +538,18 @@ impl Store {
         now: i64,
     ) -> Result<ReportOutcome> {
         dispatch!(self.report(lease, worker, results, now))
+    }
+
+    /// Many reports at once, each answered as [`Store::report`] would have
+    /// answered it at that point, in order. On SQLite they share one write
+    /// transaction (each in a savepoint, so a refused one changes nothing);
+    /// on PostgreSQL, where transactions run side by side, each is its own.
+    pub async fn report_many(
+        &self,
+        reports: &[ReportAsk],
+        now: i64,
+    ) -> Result<Vec<Result<ReportOutcome>>> {
+        dispatch!(self.report_many(reports, now))
     }
 
     /// Deletes finished (not active) leases created before `before`; returns

@@ -772,122 +772,189 @@ impl PgStore {
         problems: &[String],
         now: i64,
     ) -> Result<Option<Lease>> {
-        validate::lease_request(max_n, lease_ms)?;
-        let lease = LeaseId::new_random();
+        let ask = LeaseAsk {
+            worker,
+            team,
+            max_n,
+            problems: problems.to_vec(),
+        };
+        self.lease_many(std::slice::from_ref(&ask), lease_ms, now)
+            .await?
+            .pop()
+            .unwrap_or(Ok(None))
+    }
+
+    /// Serves many asks in one transaction: the asks of one group (same team
+    /// scope and problems) share one pick, handed out in ask order; rows
+    /// another transaction (another coordinator) is leasing right now are
+    /// skipped, not waited for.
+    pub(crate) async fn lease_many(
+        &self,
+        asks: &[LeaseAsk],
+        lease_ms: i64,
+        now: i64,
+    ) -> Result<Vec<Result<Option<Lease>>>> {
+        for ask in asks {
+            validate::lease_request(ask.max_n, lease_ms)?;
+        }
         let expires_at = now.saturating_add(lease_ms);
         let mut tx = self.begin_lease_tx().await?;
-        // Job by job (oldest first), each walking `candidates_open` in candidate
-        // order: no sort. Not a prepared statement: PostgreSQL's generic plan for
-        // it (no LIMIT or array known) hash-joins the whole table. Rows another transaction is leasing right now are
-        // skipped, not waited for.
-        let rows: Vec<(Uuid, i64, i64, String)> = sqlx::query_as(
-            "WITH picked AS ( \
-                 SELECT c.job_id, c.candidate_id FROM ( \
-                     SELECT id, generation FROM jobs \
-                     WHERE status = 'running' AND problem = ANY($2::text[]) \
-                       AND ($4::uuid IS NULL OR team_id = $4) \
+        let ids: Vec<Uuid> = asks.iter().map(|a| a.worker.0).collect();
+        let seen: Vec<Uuid> = sqlx::query_scalar(
+            "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
+             WHERE id = ANY($2::uuid[]) RETURNING id",
+        )
+        .bind(now)
+        .bind(&ids)
+        .fetch_all(&mut *tx)
+        .await?;
+        let seen: BTreeSet<Uuid> = seen.into_iter().collect();
+        let known: Vec<bool> = asks.iter().map(|a| seen.contains(&a.worker.0)).collect();
+
+        // Per share: (ask index, [(created_at, job, candidate, generation, x)]).
+        type Pick = (i64, Uuid, i64, i64, String);
+        let mut shares: Vec<(usize, Vec<Pick>)> = Vec::new();
+        for group in validate::group_asks(asks, &known) {
+            let first = &asks[group[0].0];
+            let need: i64 = group
+                .iter()
+                .map(|&(_, n)| count(n))
+                .fold(0i64, i64::saturating_add);
+            // Job by job (oldest first), each walking `candidates_open` in
+            // candidate order. Not a prepared statement: PostgreSQL's generic
+            // plan for it (no LIMIT or array known) hash-joins the whole table.
+            // Rows locked by this transaction for an earlier group are
+            // returned again (a transaction does not skip its own locks), so
+            // they are filtered out below.
+            let taken: BTreeSet<(Uuid, i64)> = shares
+                .iter()
+                .flat_map(|(_, s)| s.iter().map(|p| (p.1, p.2)))
+                .collect();
+            let mut picks: Vec<Pick> = sqlx::query_as(
+                "SELECT j.created_at, c.job_id, c.candidate_id, c.generation, c.x FROM ( \
+                     SELECT id, generation, created_at FROM jobs \
+                     WHERE status = 'running' AND problem = ANY($1::text[]) \
+                       AND ($2::uuid IS NULL OR team_id = $2) \
                      ORDER BY created_at, id) j \
                  CROSS JOIN LATERAL ( \
-                     SELECT job_id, candidate_id FROM candidates \
+                     SELECT job_id, candidate_id, generation, x FROM candidates \
                      WHERE job_id = j.id AND generation = j.generation \
                        AND status = 'pending' AND status <> 'done' \
                      ORDER BY candidate_id \
                      LIMIT $3 \
                      FOR UPDATE SKIP LOCKED) c \
-                 LIMIT $3) \
-             UPDATE candidates c SET status = 'leased', lease_id = $1 \
-             FROM picked p \
-             WHERE c.job_id = p.job_id AND c.candidate_id = p.candidate_id \
-             RETURNING c.job_id, c.candidate_id, c.generation, c.x",
-        )
-        .persistent(false)
-        .bind(lease.0)
-        .bind(problems)
-        .bind(count(max_n))
-        .bind(team.map(|t| t.0))
-        .fetch_all(&mut *tx)
-        .await?;
-        if !rows.is_empty() {
-            sqlx::query(
-                "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-                 VALUES ($1, $2, 'active', $3, $4, $5)",
+                 LIMIT $3",
             )
-            .bind(lease.0)
-            .bind(worker.0)
-            .bind(count(rows.len()))
-            .bind(now)
-            .bind(expires_at)
-            .execute(&mut *tx)
-            .await
-            .map_err(|e| {
-                map_constraint(
-                    e,
-                    || StoreError::Conflict {
-                        what: "lease id collision".into(),
-                    },
-                    || StoreError::NotFound { what: "worker" },
-                )
-            })?;
+            .persistent(false)
+            .bind(&first.problems)
+            .bind(first.team.map(|t| t.0))
+            .bind(need.saturating_add(count(taken.len())))
+            .fetch_all(&mut *tx)
+            .await?;
+            picks.retain(|p| !taken.contains(&(p.1, p.2)));
+            picks.sort_by_key(|p| (p.0, p.1, p.2));
+            picks.truncate(usize::try_from(need).unwrap_or(usize::MAX));
+            shares.extend(validate::share_out(&group, picks));
         }
-        let seen = sqlx::query(
-            "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) WHERE id = $2",
+        let mut answers: Vec<Result<Option<Lease>>> = known
+            .iter()
+            .map(|&k| {
+                if k {
+                    Ok(None)
+                } else {
+                    Err(StoreError::NotFound { what: "worker" })
+                }
+            })
+            .collect();
+        if shares.is_empty() {
+            tx.commit().await?;
+            return Ok(answers);
+        }
+        let leases: Vec<LeaseId> = shares.iter().map(|_| LeaseId::new_random()).collect();
+        let (mut job_ids, mut candidate_ids, mut lease_ids) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut ids, mut workers, mut sizes) = (Vec::new(), Vec::new(), Vec::new());
+        for ((ask, share), lease) in shares.iter().zip(&leases) {
+            for p in share {
+                job_ids.push(p.1);
+                candidate_ids.push(p.2);
+                lease_ids.push(lease.0);
+            }
+            ids.push(lease.0);
+            workers.push(asks[*ask].worker.0);
+            sizes.push(count(share.len()));
+        }
+        // One statement marks every picked candidate, one writes every lease.
+        sqlx::query(
+            "UPDATE candidates c SET status = 'leased', lease_id = v.lease_id \
+             FROM unnest($1::uuid[], $2::bigint[], $3::uuid[]) AS v(job_id, candidate_id, lease_id) \
+             WHERE c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
         )
-        .bind(now)
-        .bind(worker.0)
+        .bind(&job_ids)
+        .bind(&candidate_ids)
+        .bind(&lease_ids)
         .execute(&mut *tx)
         .await?;
-        if seen.rows_affected() == 0 {
-            return Err(StoreError::NotFound { what: "worker" });
-        }
-        if rows.is_empty() {
-            tx.commit().await?;
-            return Ok(None);
-        }
-        let job_ids: Vec<Uuid> = rows
+        sqlx::query(
+            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+             SELECT id, worker_id, 'active', items, $4, $5 \
+             FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)",
+        )
+        .bind(&ids)
+        .bind(&workers)
+        .bind(&sizes)
+        .bind(now)
+        .bind(expires_at)
+        .execute(&mut *tx)
+        .await
+        .map_err(|e| {
+            map_constraint(
+                e,
+                || StoreError::Conflict {
+                    what: "lease id collision".into(),
+                },
+                || StoreError::NotFound { what: "worker" },
+            )
+        })?;
+        let distinct: Vec<Uuid> = job_ids
             .iter()
-            .map(|r| r.0)
+            .copied()
             .collect::<BTreeSet<_>>()
             .into_iter()
             .collect();
-        let jobs: Vec<(Uuid, String, String, i64)> = sqlx::query_as(
-            "SELECT id, problem, problem_spec, created_at FROM jobs WHERE id = ANY($1::uuid[])",
-        )
-        .bind(&job_ids)
-        .fetch_all(&mut *tx)
-        .await?;
+        let jobs: Vec<(Uuid, String, String)> =
+            sqlx::query_as("SELECT id, problem, problem_spec FROM jobs WHERE id = ANY($1::uuid[])")
+                .bind(&distinct)
+                .fetch_all(&mut *tx)
+                .await?;
         tx.commit().await?;
 
-        let mut specs: HashMap<Uuid, (String, Value, i64)> = HashMap::new();
-        for (job, problem, spec, created_at) in jobs {
-            specs.insert(
-                job,
-                (problem, parse_json("problem_spec", &spec)?, created_at),
-            );
+        let mut specs: HashMap<Uuid, (String, Value)> = HashMap::new();
+        for (job, problem, spec) in jobs {
+            specs.insert(job, (problem, parse_json("problem_spec", &spec)?));
         }
-        let mut paired = Vec::with_capacity(rows.len());
-        for (job, candidate, generation, x) in rows {
-            let (problem, spec, created_at) = specs
-                .get(&job)
-                .ok_or_else(|| StoreError::Corrupt(format!("leased candidate of no job {job}")))?;
-            paired.push((
-                (*created_at, job, candidate),
-                LeasedCandidate {
+        for ((ask, share), lease) in shares.into_iter().zip(leases) {
+            let mut items = Vec::with_capacity(share.len());
+            for (_, job, candidate, generation, x) in share {
+                let (problem, spec) = specs.get(&job).ok_or_else(|| {
+                    StoreError::Corrupt(format!("leased candidate of no job {job}"))
+                })?;
+                items.push(LeasedCandidate {
                     job_id: JobId(job),
                     candidate_id: stored_u64(candidate)?,
                     generation,
                     problem: problem.clone(),
                     problem_spec: spec.clone(),
                     x: parse_json("x", &x)?,
-                },
-            ));
+                });
+            }
+            answers[ask] = Ok(Some(Lease {
+                id: lease,
+                worker_id: asks[ask].worker,
+                expires_at,
+                items,
+            }));
         }
-        paired.sort_by_key(|p| p.0);
-        Ok(Some(Lease {
-            id: lease,
-            worker_id: worker,
-            expires_at,
-            items: paired.into_iter().map(|(_, item)| item).collect(),
-        }))
+        Ok(answers)
     }
 
     pub(crate) async fn extend_lease(
@@ -1049,6 +1116,23 @@ impl PgStore {
         tx.rollback().await?;
         let current = self.current_candidates(&encoded).await?;
         Err(validate::refusal(lease, row.is_expired(now), &current))
+    }
+
+    /// One transaction per report: PostgreSQL runs them side by side, and
+    /// the lease row lock orders each against expiry and duplicates.
+    pub(crate) async fn report_many(
+        &self,
+        reports: &[ReportAsk],
+        now: i64,
+    ) -> Result<Vec<Result<ReportOutcome>>> {
+        let mut answers = Vec::with_capacity(reports.len());
+        for r in reports {
+            match self.report(r.lease, r.worker, &r.results, now).await {
+                Err(e @ StoreError::Database(_)) => return Err(e),
+                answer => answers.push(answer),
+            }
+        }
+        Ok(answers)
     }
 
     /// The bookkeeping of an accepted report, then commit.

@@ -208,6 +208,9 @@ impl SqliteStore {
                     // 32 MiB of page cache for the writer: the cache and index
                     // pages it touches at random stay in memory.
                     .pragma("cache_size", "-32768")
+                    // Savepoints (one per report of a batch) journal the
+                    // pages they touch: keep those journals in memory.
+                    .pragma("temp_store", "memory")
                     // Checkpoint every 16 MiB of WAL instead of 4: fewer fsyncs,
                     // and a page written many times is copied back once.
                     .pragma("wal_autocheckpoint", "4000"),
@@ -797,101 +800,195 @@ impl SqliteStore {
         problems: &[String],
         now: i64,
     ) -> Result<Option<Lease>> {
-        validate::lease_request(max_n, lease_ms)?;
-        let limit = i64::try_from(max_n).unwrap_or(i64::MAX);
-        let problems = serde_json::to_string(problems).unwrap_or_else(|_| "[]".into());
-        let lease = LeaseId::new_random();
-        let lease_text = lease.to_string();
+        let ask = LeaseAsk {
+            worker,
+            team,
+            max_n,
+            problems: problems.to_vec(),
+        };
+        self.lease_many(std::slice::from_ref(&ask), lease_ms, now)
+            .await?
+            .pop()
+            .unwrap_or(Ok(None))
+    }
+
+    /// Serves many asks in one write transaction (one commit, a handful of
+    /// statements however many asks): the asks of one group (same team
+    /// scope and problems) share one pick of pending candidates, handed out
+    /// in ask order.
+    pub(crate) async fn lease_many(
+        &self,
+        asks: &[LeaseAsk],
+        lease_ms: i64,
+        now: i64,
+    ) -> Result<Vec<Result<Option<Lease>>>> {
+        for ask in asks {
+            validate::lease_request(ask.max_n, lease_ms)?;
+        }
         let expires_at = now.saturating_add(lease_ms);
         let mut tx = self.begin().await?;
-        let seen =
-            sqlx::query("UPDATE workers SET last_seen_at = max(last_seen_at, ?1) WHERE id = ?2")
-                .bind(now)
-                .bind(worker.to_string())
-                .execute(&mut *tx)
-                .await?;
-        if seen.rows_affected() == 0 {
-            return Err(StoreError::NotFound { what: "worker" });
-        }
-        // Job by job, oldest first, so that each pick walks `candidates_open` in
-        // candidate order: no sort, however many candidates are pending.
-        let jobs: Vec<(String, i64, String, String, i64)> = sqlx::query_as(
-            "SELECT id, generation, problem, problem_spec, created_at FROM jobs \
-             WHERE status = 'running' AND problem IN (SELECT value FROM json_each(?1)) \
-               AND (?2 IS NULL OR team_id = ?2) \
-             ORDER BY created_at, id",
+        // Every asking worker is seen now; unknown ones get NotFound.
+        let ids = serde_json::to_string(
+            &asks
+                .iter()
+                .map(|a| a.worker.to_string())
+                .collect::<Vec<_>>(),
         )
-        .bind(&problems)
-        .bind(team.map(|t| t.to_string()))
+        .unwrap_or_else(|_| "[]".into());
+        let seen: Vec<String> = sqlx::query_scalar(
+            "UPDATE workers SET last_seen_at = max(last_seen_at, ?1) \
+             WHERE id IN (SELECT value FROM json_each(?2)) RETURNING id",
+        )
+        .bind(now)
+        .bind(&ids)
         .fetch_all(&mut *tx)
         .await?;
-        let mut picked: Vec<(usize, Vec<(i64, String)>)> = Vec::new();
-        let mut total = 0i64;
-        for (index, (job, generation, ..)) in jobs.iter().enumerate() {
-            if total >= limit {
-                break;
-            }
-            let mut rows: Vec<(i64, String)> = sqlx::query_as(
-                "UPDATE candidates SET status = 'leased', lease_id = ?1 \
-                 WHERE rowid IN ( \
-                     SELECT rowid FROM candidates INDEXED BY candidates_open \
-                     WHERE job_id = ?2 AND generation = ?3 \
-                       AND status = 'pending' AND status <> 'done' \
-                     ORDER BY candidate_id LIMIT ?4) \
-                 RETURNING candidate_id, x",
+        let seen: BTreeSet<String> = seen.into_iter().collect();
+        let known: Vec<bool> = asks
+            .iter()
+            .map(|a| seen.contains(&a.worker.to_string()))
+            .collect();
+
+        // A pick: (index into `jobs`, candidate id, x); a share: an ask's picks.
+        type Pick = (usize, i64, String);
+        let mut jobs: Vec<(String, i64, String, String)> = Vec::new();
+        let mut shares: Vec<(usize, Vec<Pick>)> = Vec::new();
+        for group in validate::group_asks(asks, &known) {
+            let first = &asks[group[0].0];
+            let need: i64 = group
+                .iter()
+                .map(|&(_, n)| i64::try_from(n).unwrap_or(i64::MAX))
+                .fold(0i64, i64::saturating_add);
+            let problems = serde_json::to_string(&first.problems).unwrap_or_else(|_| "[]".into());
+            // Job by job, oldest first, so that each pick walks `candidates_open`
+            // in candidate order: no sort, however many candidates are pending.
+            let group_jobs: Vec<(String, i64, String, String)> = sqlx::query_as(
+                "SELECT id, generation, problem, problem_spec FROM jobs \
+                 WHERE status = 'running' AND problem IN (SELECT value FROM json_each(?1)) \
+                   AND (?2 IS NULL OR team_id = ?2) \
+                 ORDER BY created_at, id",
             )
-            .bind(&lease_text)
-            .bind(job)
-            .bind(generation)
-            .bind(limit - total)
+            .bind(&problems)
+            .bind(first.team.map(|t| t.to_string()))
             .fetch_all(&mut *tx)
             .await?;
-            if !rows.is_empty() {
-                total += i64::try_from(rows.len()).unwrap_or(i64::MAX);
-                // RETURNING comes in no particular order.
-                rows.sort_unstable_by_key(|r| r.0);
-                picked.push((index, rows));
+            let mut picks: Vec<Pick> = Vec::new();
+            for (job, generation, problem, spec) in group_jobs {
+                let total = i64::try_from(picks.len()).unwrap_or(i64::MAX);
+                if total >= need {
+                    break;
+                }
+                // Candidates another group of this call took are leased by now.
+                let taken: BTreeSet<i64> = shares
+                    .iter()
+                    .flat_map(|(_, s)| s.iter())
+                    .filter(|(j, ..)| jobs[*j].0 == job)
+                    .map(|(_, c, _)| *c)
+                    .collect();
+                let rows: Vec<(i64, String)> = sqlx::query_as(
+                    "SELECT candidate_id, x FROM candidates INDEXED BY candidates_open \
+                     WHERE job_id = ?1 AND generation = ?2 \
+                       AND status = 'pending' AND status <> 'done' \
+                     ORDER BY candidate_id LIMIT ?3",
+                )
+                .bind(&job)
+                .bind(generation)
+                .bind((need - total).saturating_add(i64::try_from(taken.len()).unwrap_or(0)))
+                .fetch_all(&mut *tx)
+                .await?;
+                let index = match jobs.iter().position(|j| j.0 == job) {
+                    Some(i) => i,
+                    None => {
+                        jobs.push((job, generation, problem, spec));
+                        jobs.len() - 1
+                    }
+                };
+                picks.extend(
+                    rows.into_iter()
+                        .filter(|(c, _)| !taken.contains(c))
+                        .take(usize::try_from(need - total).unwrap_or(usize::MAX))
+                        .map(|(c, x)| (index, c, x)),
+                );
             }
+            shares.extend(validate::share_out(&group, picks));
         }
-        if picked.is_empty() {
+        let mut answers: Vec<Result<Option<Lease>>> = known
+            .iter()
+            .map(|&k| {
+                if k {
+                    Ok(None)
+                } else {
+                    Err(StoreError::NotFound { what: "worker" })
+                }
+            })
+            .collect();
+        if shares.is_empty() {
             tx.commit().await?;
-            return Ok(None);
+            return Ok(answers);
+        }
+        // One statement marks every picked candidate, one writes every lease.
+        let leases: Vec<LeaseId> = shares.iter().map(|_| LeaseId::new_random()).collect();
+        let mut marks = Vec::new();
+        let mut rows = Vec::with_capacity(shares.len());
+        for ((ask, share), lease) in shares.iter().zip(&leases) {
+            let lease_text = lease.to_string();
+            for (j, candidate, _) in share {
+                marks.push((jobs[*j].0.as_str(), *candidate, lease_text.clone()));
+            }
+            rows.push((lease_text, asks[*ask].worker.to_string(), share.len()));
+        }
+        let marked = sqlx::query(
+            "UPDATE candidates SET status = 'leased', lease_id = v.lease_id \
+             FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id, \
+                          value ->> 2 AS lease_id FROM json_each(?1)) AS v \
+             WHERE candidates.job_id = v.job_id AND candidates.candidate_id = v.candidate_id \
+               AND +candidates.status = 'pending'",
+        )
+        .bind(serde_json::to_string(&marks).unwrap_or_else(|_| "[]".into()))
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if marked != marks.len() as u64 {
+            // Cannot happen while this transaction holds the write lock.
+            return Err(StoreError::Conflict {
+                what: "candidates changed while being leased".into(),
+            });
         }
         sqlx::query(
             "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-             VALUES (?1, ?2, 'active', ?3, ?4, ?5)",
+             SELECT value ->> 0, value ->> 1, 'active', value ->> 2, ?2, ?3 FROM json_each(?1)",
         )
-        .bind(&lease_text)
-        .bind(worker.to_string())
-        .bind(total)
+        .bind(serde_json::to_string(&rows).unwrap_or_else(|_| "[]".into()))
         .bind(now)
         .bind(expires_at)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
 
-        let mut items = Vec::with_capacity(usize::try_from(total).unwrap_or(0));
-        for (index, rows) in picked {
-            let (job, generation, problem, spec, _) = &jobs[index];
-            let job_id: JobId = id("jobs.id", job)?;
-            let spec = parse_json("problem_spec", spec)?;
-            for (candidate, x) in rows {
+        let mut parsed: Vec<(JobId, Value)> = Vec::with_capacity(jobs.len());
+        for (job, _, _, spec) in &jobs {
+            parsed.push((id("jobs.id", job)?, parse_json("problem_spec", spec)?));
+        }
+        for ((ask, share), lease) in shares.into_iter().zip(leases) {
+            let mut items = Vec::with_capacity(share.len());
+            for (j, candidate, x) in share {
                 items.push(LeasedCandidate {
-                    job_id,
+                    job_id: parsed[j].0,
                     candidate_id: stored_u64(candidate)?,
-                    generation: *generation,
-                    problem: problem.clone(),
-                    problem_spec: spec.clone(),
+                    generation: jobs[j].1,
+                    problem: jobs[j].2.clone(),
+                    problem_spec: parsed[j].1.clone(),
                     x: parse_json("x", &x)?,
                 });
             }
+            answers[ask] = Ok(Some(Lease {
+                id: lease,
+                worker_id: asks[ask].worker,
+                expires_at,
+                items,
+            }));
         }
-        Ok(Some(Lease {
-            id: lease,
-            worker_id: worker,
-            expires_at,
-            items,
-        }))
+        Ok(answers)
     }
 
     pub(crate) async fn extend_lease(
@@ -1003,81 +1100,58 @@ impl SqliteStore {
         now: i64,
     ) -> Result<ReportOutcome> {
         let encoded = validate::report(results)?;
-        let lease_text = lease.to_string();
         let mut tx = self.begin().await?;
-        let row = match lease_row(&mut tx, lease).await? {
-            Some(r) if r.worker_id == worker => r,
-            _ => return Err(StoreError::LeaseNotHeld),
-        };
-        if row.is_live(now) {
-            // Fenced write, one statement for the whole report: only candidates
-            // still leased under this lease. (The `+` keeps SQLite from driving
-            // the update from the lease index: it looks each item up by key.)
-            let payload = serde_json::to_string(
-                &encoded
-                    .iter()
-                    .map(|e| (e.job_id.to_string(), e.candidate_id, e.result.as_str()))
-                    .collect::<Vec<_>>(),
-            )
-            .unwrap_or_else(|_| "[]".into());
-            let done: Vec<(String, i64, i64, Vec<u8>)> = sqlx::query_as(
-                "UPDATE candidates SET status = 'done', result = v.result, done_at = ?1 \
-                 FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id, \
-                              value ->> 2 AS result FROM json_each(?2)) AS v \
-                 WHERE candidates.job_id = v.job_id \
-                   AND candidates.candidate_id = v.candidate_id \
-                   AND +candidates.lease_id = ?3 AND +candidates.status = 'leased' \
-                 RETURNING candidates.job_id, candidates.candidate_id, \
-                           candidates.generation, candidates.cache_key",
-            )
-            .bind(now)
-            .bind(&payload)
-            .bind(&lease_text)
-            .fetch_all(&mut *tx)
-            .await?;
-            if done.len() == encoded.len() {
-                return finish_report(tx, &lease_text, worker, &encoded, done, now).await;
+        match report_in(&mut tx, lease, worker, &encoded, now).await {
+            Ok(outcome) => {
+                tx.commit().await?;
+                Ok(outcome)
+            }
+            Err(e) => {
+                // Refused: roll back whatever was written, then say why.
+                tx.rollback().await?;
+                Err(e)
             }
         }
-        // Refused: roll back whatever was written, then say why.
-        tx.rollback().await?;
-        let current = self.current_candidates(&encoded).await?;
-        Err(validate::refusal(lease, row.is_expired(now), &current))
     }
 
-    /// Status and lease of reported candidates, to explain a refusal.
-    async fn current_candidates(
+    /// Many reports in one write transaction, each inside a savepoint: a
+    /// refused report is rolled back to its savepoint and answered with its
+    /// reason, the others commit together. Answers in report order.
+    pub(crate) async fn report_many(
         &self,
-        encoded: &[validate::EncodedResult],
-    ) -> Result<Vec<Option<(CandidateStatus, Option<LeaseId>)>>> {
-        let payload = serde_json::to_string(
-            &encoded
-                .iter()
-                .map(|e| (e.job_id.to_string(), e.candidate_id))
-                .collect::<Vec<_>>(),
-        )
-        .unwrap_or_else(|_| "[]".into());
-        let rows: Vec<(String, i64, String, Option<String>)> = sqlx::query_as(
-            "SELECT c.job_id, c.candidate_id, c.status, c.lease_id \
-             FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id \
-                   FROM json_each(?1)) AS v \
-             JOIN candidates c ON c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
-        )
-        .bind(&payload)
-        .fetch_all(&self.reader)
-        .await?;
-        let mut found = HashMap::with_capacity(rows.len());
-        for (job, candidate, status, l) in rows {
-            let lease = l.map(|l| id("candidates.lease_id", &l)).transpose()?;
-            found.insert(
-                (id::<JobId>("candidates.job_id", &job)?, candidate),
-                (CandidateStatus::parse(&status)?, lease),
-            );
+        reports: &[ReportAsk],
+        now: i64,
+    ) -> Result<Vec<Result<ReportOutcome>>> {
+        let mut answers: Vec<Result<ReportOutcome>> = Vec::with_capacity(reports.len());
+        let mut encoded = Vec::with_capacity(reports.len());
+        for r in reports {
+            match validate::report(&r.results) {
+                Ok(e) => {
+                    encoded.push(Some(e));
+                    answers.push(Ok(ReportOutcome::default()));
+                }
+                Err(e) => {
+                    encoded.push(None);
+                    answers.push(Err(e));
+                }
+            }
         }
-        Ok(encoded
-            .iter()
-            .map(|e| found.get(&(e.job_id, e.candidate_id)).copied())
-            .collect())
+        let mut tx = self.begin().await?;
+        for (i, r) in reports.iter().enumerate() {
+            let Some(items) = &encoded[i] else { continue };
+            sqlx::query("SAVEPOINT report").execute(&mut *tx).await?;
+            match report_in(&mut tx, r.lease, r.worker, items, now).await {
+                Ok(outcome) => answers[i] = Ok(outcome),
+                Err(e @ StoreError::Database(_)) => return Err(e),
+                Err(refused) => {
+                    sqlx::query("ROLLBACK TO report").execute(&mut *tx).await?;
+                    answers[i] = Err(refused);
+                }
+            }
+            sqlx::query("RELEASE report").execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(answers)
     }
 
     pub(crate) async fn purge_leases(&self, before: i64) -> Result<u64> {
@@ -1210,8 +1284,99 @@ fn stale(job: JobId, version: i64, generation: i64, ev: i64, eg: i64) -> StoreEr
 }
 
 /// The bookkeeping of an accepted report, then commit.
+/// One report inside the caller's transaction: the fenced write, then the
+/// bookkeeping. On a refusal the caller rolls back what was written.
+async fn report_in(
+    tx: &mut Tx,
+    lease: LeaseId,
+    worker: WorkerId,
+    encoded: &[validate::EncodedResult],
+    now: i64,
+) -> Result<ReportOutcome> {
+    let lease_text = lease.to_string();
+    let row = match lease_row(tx, lease).await? {
+        Some(r) if r.worker_id == worker => r,
+        _ => return Err(StoreError::LeaseNotHeld),
+    };
+    if row.is_live(now) {
+        // Fenced write, one statement for the whole report: only candidates
+        // still leased under this lease. (The `+` keeps SQLite from driving
+        // the update from the lease index: it looks each item up by key.)
+        let payload = serde_json::to_string(
+            &encoded
+                .iter()
+                .map(|e| (e.job_id.to_string(), e.candidate_id, e.result.as_str()))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap_or_else(|_| "[]".into());
+        // A partial match is undone before the refusal is explained.
+        sqlx::query("SAVEPOINT fenced").execute(&mut **tx).await?;
+        let done: Vec<(String, i64, i64, Vec<u8>)> = sqlx::query_as(
+            "UPDATE candidates SET status = 'done', result = v.result, done_at = ?1 \
+             FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id, \
+                          value ->> 2 AS result FROM json_each(?2)) AS v \
+             WHERE candidates.job_id = v.job_id \
+               AND candidates.candidate_id = v.candidate_id \
+               AND +candidates.lease_id = ?3 AND +candidates.status = 'leased' \
+             RETURNING candidates.job_id, candidates.candidate_id, \
+                       candidates.generation, candidates.cache_key",
+        )
+        .bind(now)
+        .bind(&payload)
+        .bind(&lease_text)
+        .fetch_all(&mut **tx)
+        .await?;
+        if done.len() == encoded.len() {
+            sqlx::query("RELEASE fenced").execute(&mut **tx).await?;
+            return finish_report(tx, &lease_text, worker, encoded, done, now).await;
+        }
+        sqlx::query("ROLLBACK TO fenced").execute(&mut **tx).await?;
+        sqlx::query("RELEASE fenced").execute(&mut **tx).await?;
+    }
+    // Why: the candidates as this transaction sees them (an earlier report of
+    // the same batch may have taken them).
+    let current = current_candidates(tx, encoded).await?;
+    Err(validate::refusal(lease, row.is_expired(now), &current))
+}
+
+/// Status and lease of reported candidates, to explain a refusal.
+async fn current_candidates(
+    tx: &mut Tx,
+    encoded: &[validate::EncodedResult],
+) -> Result<Vec<Option<(CandidateStatus, Option<LeaseId>)>>> {
+    let payload = serde_json::to_string(
+        &encoded
+            .iter()
+            .map(|e| (e.job_id.to_string(), e.candidate_id))
+            .collect::<Vec<_>>(),
+    )
+    .unwrap_or_else(|_| "[]".into());
+    let rows: Vec<(String, i64, String, Option<String>)> = sqlx::query_as(
+        "SELECT c.job_id, c.candidate_id, c.status, c.lease_id \
+         FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id \
+               FROM json_each(?1)) AS v \
+         JOIN candidates c ON c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
+    )
+    .bind(&payload)
+    .fetch_all(&mut **tx)
+    .await?;
+    let mut found = HashMap::with_capacity(rows.len());
+    for (job, candidate, status, l) in rows {
+        let lease = l.map(|l| id("candidates.lease_id", &l)).transpose()?;
+        found.insert(
+            (id::<JobId>("candidates.job_id", &job)?, candidate),
+            (CandidateStatus::parse(&status)?, lease),
+        );
+    }
+    Ok(encoded
+        .iter()
+        .map(|e| found.get(&(e.job_id, e.candidate_id)).copied())
+        .collect())
+}
+
+/// The bookkeeping of an accepted report (the caller commits).
 async fn finish_report(
-    mut tx: Tx,
+    tx: &mut Tx,
     lease: &str,
     worker: WorkerId,
     encoded: &[validate::EncodedResult],
@@ -1234,7 +1399,7 @@ async fn finish_report(
         .bind(n)
         .bind(now)
         .bind(job.to_string())
-        .execute(&mut *tx)
+        .execute(&mut **tx)
         .await?;
     }
     let mut cache_rows = Vec::with_capacity(encoded.len());
@@ -1251,7 +1416,7 @@ async fn finish_report(
     )
     .bind(serde_json::to_string(&cache_rows).unwrap_or_else(|_| "[]".into()))
     .bind(now)
-    .execute(&mut *tx)
+    .execute(&mut **tx)
     .await?;
     let accepted = encoded.len();
     sqlx::query(
@@ -1261,29 +1426,28 @@ async fn finish_report(
     .bind(i64::try_from(accepted).unwrap_or(i64::MAX))
     .bind(now)
     .bind(worker.to_string())
-    .execute(&mut *tx)
+    .execute(&mut **tx)
     .await?;
     let remaining: i64 = sqlx::query_scalar(
         "SELECT count(*) FROM candidates WHERE lease_id = ?1 AND status = 'leased'",
     )
     .bind(lease)
-    .fetch_one(&mut *tx)
+    .fetch_one(&mut **tx)
     .await?;
     if remaining == 0 {
         sqlx::query("UPDATE leases SET state = 'completed' WHERE id = ?1")
             .bind(lease)
-            .execute(&mut *tx)
+            .execute(&mut **tx)
             .await?;
     }
     let mut completed_generations = Vec::new();
     for (job, (_, generations)) in &per_job {
         for &generation in generations {
-            if generation_complete(&mut tx, *job, generation).await? {
+            if generation_complete(tx, *job, generation).await? {
                 completed_generations.push((*job, generation));
             }
         }
     }
-    tx.commit().await?;
     Ok(ReportOutcome {
         accepted,
         remaining: usize::try_from(remaining).unwrap_or(0),

@@ -359,6 +359,18 @@ pub struct LeasedCandidate {
     pub x: Value,
 }
 
+/// One worker's request for work in [`crate::Store::lease_many`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LeaseAsk {
+    pub worker: WorkerId,
+    /// Only this team's jobs (`None`: every team's).
+    pub team: Option<TeamId>,
+    /// At most this many candidates.
+    pub max_n: usize,
+    /// Problem names the worker can evaluate.
+    pub problems: Vec<String>,
+}
+
 /// A batch of candidates held by one worker until `expires_at`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Lease {
@@ -378,8 +390,16 @@ pub struct ReportItem {
     pub result: Value,
 }
 
+/// One worker's report in [`crate::Store::report_many`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReportAsk {
+    pub lease: LeaseId,
+    pub worker: WorkerId,
+    pub results: Vec<ReportItem>,
+}
+
 /// What an accepted report did.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ReportOutcome {
     /// Results stored (all of the report).
     pub accepted: usize,

@@ -333,3 +333,59 @@ pub(crate) fn collect_results(
     }
     Ok(Some(out))
 }
+
+/// Hands out `picks` (already in lease order: oldest job first, then by
+/// candidate id) to the asks of one group, in the order the asks came, each
+/// taking up to its `max_n`. Answers (ask index, its share), non-empty shares only.
+pub(crate) fn share_out<P>(asks: &[(usize, usize)], picks: Vec<P>) -> Vec<(usize, Vec<P>)> {
+    let mut picks = picks.into_iter();
+    let mut shares = Vec::new();
+    for &(index, max_n) in asks {
+        let share: Vec<P> = picks.by_ref().take(max_n).collect();
+        if share.is_empty() {
+            break;
+        }
+        shares.push((index, share));
+    }
+    shares
+}
+
+/// Asks that may be served by the same pick (same team scope, same
+/// problems), in first-come order; groups ordered by their first ask.
+pub(crate) fn group_asks(asks: &[crate::LeaseAsk], known: &[bool]) -> Vec<Vec<(usize, usize)>> {
+    /// (team scope, sorted problems, its asks as (index, max_n)).
+    type Group = (Option<crate::TeamId>, Vec<String>, Vec<(usize, usize)>);
+    let mut groups: Vec<Group> = Vec::new();
+    for (i, ask) in asks.iter().enumerate() {
+        if !known[i] || ask.max_n == 0 {
+            continue;
+        }
+        let mut problems = ask.problems.clone();
+        problems.sort();
+        problems.dedup();
+        match groups
+            .iter_mut()
+            .find(|g| g.0 == ask.team && g.1 == problems)
+        {
+            Some(g) => g.2.push((i, ask.max_n)),
+            None => groups.push((ask.team, problems, vec![(i, ask.max_n)])),
+        }
+    }
+    groups.into_iter().map(|g| g.2).collect()
+}
+
+#[cfg(test)]
+mod share_tests {
+    use super::share_out;
+
+    #[test]
+    fn shares_go_in_ask_order_up_to_each_maximum() {
+        let shares = share_out(&[(3, 2), (0, 3), (7, 2)], (1..=6).collect());
+        assert_eq!(
+            shares,
+            vec![(3, vec![1, 2]), (0, vec![3, 4, 5]), (7, vec![6])]
+        );
+        let none = share_out::<i32>(&[(0, 2)], Vec::new());
+        assert!(none.is_empty());
+    }
+}

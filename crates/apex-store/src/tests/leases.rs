@@ -566,3 +566,114 @@ async fn a_single_candidate_is_found_in_any_state() {
     })
     .await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn many_asks_are_served_in_order_in_one_call() {
+    each_engine(|db| async move {
+        let s = &db.store;
+        let r = running_job(s, 7).await;
+        let other = s.register_worker("w2", &problems(), 1, T0).await.unwrap();
+        let third = s.register_worker("w3", &problems(), 1, T0).await.unwrap();
+        let asks: Vec<LeaseAsk> = [
+            (r.worker, 3),
+            (WorkerId::new_random(), 5),
+            (other, 3),
+            (third, 3),
+        ]
+        .into_iter()
+        .map(|(worker, max_n)| LeaseAsk {
+            worker,
+            team: None,
+            max_n,
+            problems: problems(),
+        })
+        .collect();
+        let answers = s.lease_many(&asks, LEASE_MS, T0 + 10).await.unwrap();
+        assert_eq!(answers.len(), 4);
+        let ids = |a: &Result<Option<Lease>, StoreError>| -> Vec<u64> {
+            a.as_ref()
+                .unwrap()
+                .as_ref()
+                .map(|l| l.items.iter().map(|i| i.candidate_id).collect())
+                .unwrap_or_default()
+        };
+        assert_eq!(ids(&answers[0]), vec![0, 1, 2]);
+        assert!(matches!(answers[1], Err(E::NotFound { what: "worker" })));
+        assert_eq!(ids(&answers[2]), vec![3, 4, 5]);
+        assert_eq!(ids(&answers[3]), vec![6], "the last ask gets what is left");
+        let leases: HashSet<LeaseId> = [&answers[0], &answers[2], &answers[3]]
+            .iter()
+            .map(|a| a.as_ref().unwrap().as_ref().unwrap().id)
+            .collect();
+        assert_eq!(leases.len(), 3, "one lease per served ask");
+        assert_eq!(s.queue_depth().await.unwrap(), 0);
+        // Each lease is its holder's: reports go through, fenced as ever.
+        for (i, worker) in [(0, r.worker), (2, other), (3, third)] {
+            let lease = answers[i].as_ref().unwrap().as_ref().unwrap();
+            assert_eq!(lease.worker_id, worker);
+            let out = s
+                .report(lease.id, worker, &results_of(lease), T0 + 20)
+                .await
+                .unwrap();
+            assert_eq!(out.accepted, lease.items.len());
+        }
+        // Nothing left: every ask answered None.
+        let again = s.lease_many(&asks[..1], LEASE_MS, T0 + 30).await.unwrap();
+        assert!(matches!(again[0], Ok(None)));
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn many_reports_commit_together_and_refusals_change_nothing() {
+    each_engine(|db| async move {
+        let s = &db.store;
+        let r = running_job(s, 4).await;
+        let other = s.register_worker("w2", &problems(), 1, T0).await.unwrap();
+        let a = s
+            .lease_batch(r.worker, 2, LEASE_MS, &problems(), T0 + 10)
+            .await
+            .unwrap()
+            .unwrap();
+        let b = s
+            .lease_batch(other, 2, LEASE_MS, &problems(), T0 + 10)
+            .await
+            .unwrap()
+            .unwrap();
+        let ask = |lease: &Lease, worker| ReportAsk {
+            lease: lease.id,
+            worker,
+            results: results_of(lease),
+        };
+        let reports = vec![
+            ask(&a, r.worker),
+            // The same report again in the same batch: already reported.
+            ask(&a, r.worker),
+            // Someone else's lease: not held.
+            ask(&b, r.worker),
+            ask(&b, other),
+        ];
+        let answers = s.report_many(&reports, T0 + 20).await.unwrap();
+        assert_eq!(answers[0].as_ref().unwrap().accepted, 2);
+        assert!(
+            matches!(answers[1], Err(E::AlreadyReported)),
+            "{:?}",
+            answers[1]
+        );
+        assert!(
+            matches!(answers[2], Err(E::LeaseNotHeld)),
+            "{:?}",
+            answers[2]
+        );
+        let last = answers[3].as_ref().unwrap();
+        assert_eq!(last.accepted, 2);
+        assert_eq!(last.completed_generations, vec![(r.job.id, 0)]);
+        let job = s.get_job(r.team, r.job.id).await.unwrap();
+        assert_eq!(job.evaluations, 4, "each result counted once");
+        let results = s.generation_results(r.job.id, 0).await.unwrap().unwrap();
+        for (id, result) in &results {
+            assert_eq!(result, &result_for(*id));
+        }
+    })
+    .await;
+}

@@ -1,0 +1,154 @@
+//! Lease requests of many workers, served together.
+//!
+//! When a generation is written, every long-polling worker wakes at once. One
+//! write transaction per worker would serialise them on the database (on
+//! SQLite, one writer): the thousandth worker of a herd would wait for 999
+//! transactions. Instead each lease request hands its ask to this
+//! dispatcher, which takes every ask waiting at that moment and serves them
+//! with one [`Store::lease_many`] call: one transaction, a few statements,
+//! one commit. While one call runs, the next asks queue up and go together
+//! in the following one, so the batch grows with the load by itself.
+
+use apex_store::{Engine, Lease, LeaseAsk, ReportAsk, ReportOutcome, Store, StoreError};
+use tokio::sync::{mpsc, oneshot};
+
+/// Most asks served by one store call.
+const MAX_ASKS_PER_CALL: usize = 4096;
+
+type Reply = oneshot::Sender<Result<Option<Lease>, StoreError>>;
+
+/// Handle of the dispatcher task; cheap to clone. The task ends when the
+/// last handle is dropped.
+#[derive(Clone)]
+pub struct LeaseDispatcher {
+    tx: mpsc::UnboundedSender<(LeaseAsk, Reply)>,
+}
+
+impl LeaseDispatcher {
+    /// Starts the dispatcher on the current tokio runtime.
+    pub fn start(store: Store, lease_ms: i64) -> LeaseDispatcher {
+        let (tx, rx) = mpsc::unbounded_channel();
+        tokio::spawn(run(store, lease_ms, rx));
+        LeaseDispatcher { tx }
+    }
+
+    /// What [`Store::lease_batch_for`] would answer, served together with
+    /// whatever other asks are waiting.
+    pub async fn lease(&self, ask: LeaseAsk) -> Result<Option<Lease>, StoreError> {
+        let (reply, answer) = oneshot::channel();
+        self.tx.send((ask, reply)).map_err(|_| stopped())?;
+        answer.await.map_err(|_| stopped())?
+    }
+}
+
+/// The dispatcher stops only with the server.
+fn stopped() -> StoreError {
+    StoreError::closed()
+}
+
+async fn run(store: Store, lease_ms: i64, mut rx: mpsc::UnboundedReceiver<(LeaseAsk, Reply)>) {
+    while let Some(first) = rx.recv().await {
+        let mut batch = vec![first];
+        while batch.len() < MAX_ASKS_PER_CALL {
+            match rx.try_recv() {
+                Ok(next) => batch.push(next),
+                Err(_) => break,
+            }
+        }
+        // Asks whose request has gone away (client disconnected) are dropped
+        // before they take candidates nobody would evaluate.
+        batch.retain(|(_, reply)| !reply.is_closed());
+        if batch.is_empty() {
+            continue;
+        }
+        let (asks, replies): (Vec<LeaseAsk>, Vec<Reply>) = batch.into_iter().unzip();
+        match store.lease_many(&asks, lease_ms, crate::now_ms()).await {
+            Ok(answers) => {
+                for (reply, answer) in replies.into_iter().zip(answers) {
+                    let _ = reply.send(answer);
+                }
+            }
+            // The call as a whole failed (database unavailable, a bad ask):
+            // serve each alone, so that each gets its own answer.
+            Err(_) => {
+                for (ask, reply) in asks.into_iter().zip(replies) {
+                    let answer = store
+                        .lease_batch_for(
+                            ask.worker,
+                            ask.team,
+                            ask.max_n,
+                            lease_ms,
+                            &ask.problems,
+                            crate::now_ms(),
+                        )
+                        .await;
+                    let _ = reply.send(answer);
+                }
+            }
+        }
+    }
+}
+
+type ReportReply = oneshot::Sender<Result<ReportOutcome, StoreError>>;
+
+/// The same for reports, on an engine with a single writer (SQLite): every
+/// report waiting at that moment goes into one write transaction
+/// ([`Store::report_many`], each report in a savepoint of its own). On
+/// PostgreSQL reports go straight to the store, side by side.
+#[derive(Clone)]
+pub struct ReportDispatcher {
+    store: Store,
+    tx: Option<mpsc::UnboundedSender<(ReportAsk, ReportReply)>>,
+}
+
+impl ReportDispatcher {
+    pub fn start(store: Store) -> ReportDispatcher {
+        let tx = (store.engine() == Engine::Sqlite).then(|| {
+            let (tx, rx) = mpsc::unbounded_channel();
+            tokio::spawn(run_reports(store.clone(), rx));
+            tx
+        });
+        ReportDispatcher { store, tx }
+    }
+
+    /// What [`Store::report`] would answer.
+    pub async fn report(&self, ask: ReportAsk) -> Result<ReportOutcome, StoreError> {
+        let Some(tx) = &self.tx else {
+            return self
+                .store
+                .report(ask.lease, ask.worker, &ask.results, crate::now_ms())
+                .await;
+        };
+        let (reply, answer) = oneshot::channel();
+        tx.send((ask, reply)).map_err(|_| stopped())?;
+        answer.await.map_err(|_| stopped())?
+    }
+}
+
+async fn run_reports(store: Store, mut rx: mpsc::UnboundedReceiver<(ReportAsk, ReportReply)>) {
+    while let Some(first) = rx.recv().await {
+        let mut batch = vec![first];
+        while batch.len() < MAX_ASKS_PER_CALL {
+            match rx.try_recv() {
+                Ok(next) => batch.push(next),
+                Err(_) => break,
+            }
+        }
+        let (asks, replies): (Vec<ReportAsk>, Vec<ReportReply>) = batch.into_iter().unzip();
+        match store.report_many(&asks, crate::now_ms()).await {
+            Ok(answers) => {
+                for (reply, answer) in replies.into_iter().zip(answers) {
+                    let _ = reply.send(answer);
+                }
+            }
+            Err(_) => {
+                for (ask, reply) in asks.into_iter().zip(replies) {
+                    let answer = store
+                        .report(ask.lease, ask.worker, &ask.results, crate::now_ms())
+                        .await;
+                    let _ = reply.send(answer);
+                }
+            }
+        }
+    }
+}
