@@ -353,7 +353,7 @@ fn throughput(engine: Engine) {
     let server = Server::start(&db.url);
     let client = Arc::new(rt.block_on(Client::new(&server.base)));
     let reported = Arc::new(AtomicU64::new(0));
-    // Per generation: (first lease request that got work, last report done).
+    // Per generation: (first grant received, last report done).
     let spans: Arc<Mutex<std::collections::BTreeMap<u64, (Instant, Instant)>>> = Arc::default();
     // Sums of lease and report round trips [s], and their count.
     let timings: Arc<Mutex<(f64, f64, u64)>> = Arc::default();
@@ -387,8 +387,10 @@ fn throughput(engine: Engine) {
                         reported.fetch_add(grant.items.len() as u64, Ordering::Relaxed);
                         let generation = grant.items.first().map_or(0, |i| i.generation);
                         if let Ok(mut m) = spans.lock() {
-                            let span = m.entry(generation).or_insert((asked, done));
-                            span.0 = span.0.min(asked);
+                            // From the first grant (not the request, which may
+                            // have waited for the generation) to the last report.
+                            let span = m.entry(generation).or_insert((leased, done));
+                            span.0 = span.0.min(leased);
                             span.1 = span.1.max(done);
                         }
                     }
@@ -404,7 +406,7 @@ fn throughput(engine: Engine) {
         (done, elapsed)
     });
     let evaluations = job.evaluations;
-    // Time with work in the queue: from each generation's first lease to its
+    // Time with work in the queue: from each generation's first grant to its
     // last report. The rest is the optimiser's advance between generations.
     let leasing_s: f64 = spans
         .lock()

@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 use apex_opt::Evaluation;
 use apex_proto::{
     EvaluationView, FrontPoint, FrontView, GenerationView, Heartbeat, HeartbeatAck, JobStatus,
-    JobSubmission, JobView, LeaseGrant, LeaseItem, LeaseRequest, ProblemRef, ProgressEvent,
-    ReleaseAck, ReleaseRequest, ReportAck, ReportRequest, TokenCreated, TokenRequest,
-    WorkerRegistered, WorkerRegistration, WorkerView, MAX_LEASE_BATCH, MAX_LEASE_WAIT_MS,
+    JobSubmission, JobView, LeaseRequest, ProblemRef, ProgressEvent, ReleaseAck, ReleaseRequest,
+    ReportAck, ReportRequest, TokenCreated, TokenRequest, WorkerRegistered, WorkerRegistration,
+    WorkerView, MAX_LEASE_BATCH, MAX_LEASE_WAIT_MS,
 };
 use apex_store::{Job, JobAction, JobId, LeaseId, StoreError, TeamId, WorkerId};
 use axum::extract::{Path, RawQuery, State};
@@ -500,23 +500,7 @@ pub async fn lease(
             })
             .await?;
         if let Some(lease) = lease {
-            let mut items = Vec::with_capacity(lease.items.len());
-            for c in lease.items {
-                items.push(LeaseItem {
-                    job_id: c.job_id.0,
-                    candidate_id: c.candidate_id,
-                    generation: u64::try_from(c.generation).unwrap_or(0),
-                    problem: serde_json::from_value::<ProblemRef>(c.problem_spec)
-                        .map_err(|e| ApiError::internal(&e))?,
-                    x: serde_json::from_value(c.x).map_err(|e| ApiError::internal(&e))?,
-                });
-            }
-            let grant = LeaseGrant {
-                lease_id: lease.id.0,
-                expires_at_ms: lease.expires_at,
-                items,
-            };
-            return Ok(Json(grant).into_response());
+            return Ok(Json(grant_of(lease)?).into_response());
         }
         let now = Instant::now();
         if now >= deadline || *state.shutdown.borrow() {
@@ -531,6 +515,58 @@ pub async fn lease(
             _ = shutdown.changed() => {}
         }
     }
+}
+
+/// The wire shape of [`apex_proto::LeaseGrant`], written without parsing the decision
+/// vectors: they go out as the JSON text the store holds (exact, and a
+/// herd's grants carry tens of thousands of them). The field names are
+/// those of `LeaseGrant` and `LeaseItem`; the API tests read grants back as
+/// a `LeaseGrant`.
+#[derive(serde::Serialize)]
+struct GrantOut {
+    lease_id: uuid::Uuid,
+    expires_at_ms: i64,
+    items: Vec<ItemOut>,
+}
+
+#[derive(serde::Serialize)]
+struct ItemOut {
+    job_id: uuid::Uuid,
+    candidate_id: u64,
+    generation: u64,
+    problem: std::sync::Arc<ProblemRef>,
+    x: Box<serde_json::value::RawValue>,
+}
+
+fn grant_of(lease: apex_store::Lease) -> ApiResult<GrantOut> {
+    // One problem per job, parsed once.
+    let mut problems: Vec<(JobId, std::sync::Arc<ProblemRef>)> = Vec::new();
+    let mut items = Vec::with_capacity(lease.items.len());
+    for c in lease.items {
+        let problem = match problems.iter().find(|(j, _)| *j == c.job_id) {
+            Some((_, p)) => p.clone(),
+            None => {
+                let p: ProblemRef =
+                    serde_json::from_value(c.problem_spec).map_err(|e| ApiError::internal(&e))?;
+                let p = std::sync::Arc::new(p);
+                problems.push((c.job_id, p.clone()));
+                p
+            }
+        };
+        items.push(ItemOut {
+            job_id: c.job_id.0,
+            candidate_id: c.candidate_id,
+            generation: u64::try_from(c.generation).unwrap_or(0),
+            problem,
+            x: serde_json::value::RawValue::from_string(c.x_json)
+                .map_err(|e| ApiError::internal(&e))?,
+        });
+    }
+    Ok(GrantOut {
+        lease_id: lease.id.0,
+        expires_at_ms: lease.expires_at,
+        items,
+    })
 }
 
 pub async fn heartbeat(

@@ -944,7 +944,7 @@ impl PgStore {
                     generation,
                     problem: problem.clone(),
                     problem_spec: spec.clone(),
-                    x: parse_json("x", &x)?,
+                    x_json: x,
                 });
             }
             answers[ask] = Ok(Some(Lease {

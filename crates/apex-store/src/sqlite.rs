@@ -978,7 +978,7 @@ impl SqliteStore {
                     generation: jobs[j].1,
                     problem: jobs[j].2.clone(),
                     problem_spec: parsed[j].1.clone(),
-                    x: parse_json("x", &x)?,
+                    x_json: x,
                 });
             }
             answers[ask] = Ok(Some(Lease {
@@ -1101,57 +1101,47 @@ impl SqliteStore {
     ) -> Result<ReportOutcome> {
         let encoded = validate::report(results)?;
         let mut tx = self.begin().await?;
-        match report_in(&mut tx, lease, worker, &encoded, now).await {
-            Ok(outcome) => {
-                tx.commit().await?;
-                Ok(outcome)
-            }
-            Err(e) => {
-                // Refused: roll back whatever was written, then say why.
-                tx.rollback().await?;
-                Err(e)
-            }
-        }
+        let mut answers = report_batch_in(&mut tx, &[(lease, worker, &encoded)], now).await?;
+        tx.commit().await?;
+        answers.pop().unwrap_or(Err(StoreError::LeaseNotHeld))
     }
 
-    /// Many reports in one write transaction, each inside a savepoint: a
-    /// refused report is rolled back to its savepoint and answered with its
-    /// reason, the others commit together. Answers in report order.
+    /// Many reports in one write transaction and a handful of statements
+    /// (see `report_batch_in`); answers in report order. A report that does
+    /// not validate is answered with its error and takes no part.
     pub(crate) async fn report_many(
         &self,
         reports: &[ReportAsk],
         now: i64,
     ) -> Result<Vec<Result<ReportOutcome>>> {
-        let mut answers: Vec<Result<ReportOutcome>> = Vec::with_capacity(reports.len());
+        let mut answers: Vec<Option<Result<ReportOutcome>>> = Vec::with_capacity(reports.len());
         let mut encoded = Vec::with_capacity(reports.len());
         for r in reports {
             match validate::report(&r.results) {
                 Ok(e) => {
-                    encoded.push(Some(e));
-                    answers.push(Ok(ReportOutcome::default()));
+                    encoded.push(e);
+                    answers.push(None);
                 }
                 Err(e) => {
-                    encoded.push(None);
-                    answers.push(Err(e));
+                    encoded.push(Vec::new());
+                    answers.push(Some(Err(e)));
                 }
             }
         }
+        let valid: Vec<(LeaseId, WorkerId, &[validate::EncodedResult])> = reports
+            .iter()
+            .zip(&encoded)
+            .zip(&answers)
+            .filter(|(_, a)| a.is_none())
+            .map(|((r, e), _)| (r.lease, r.worker, e.as_slice()))
+            .collect();
         let mut tx = self.begin().await?;
-        for (i, r) in reports.iter().enumerate() {
-            let Some(items) = &encoded[i] else { continue };
-            sqlx::query("SAVEPOINT report").execute(&mut *tx).await?;
-            match report_in(&mut tx, r.lease, r.worker, items, now).await {
-                Ok(outcome) => answers[i] = Ok(outcome),
-                Err(e @ StoreError::Database(_)) => return Err(e),
-                Err(refused) => {
-                    sqlx::query("ROLLBACK TO report").execute(&mut *tx).await?;
-                    answers[i] = Err(refused);
-                }
-            }
-            sqlx::query("RELEASE report").execute(&mut *tx).await?;
-        }
+        let mut outcomes = report_batch_in(&mut tx, &valid, now).await?.into_iter();
         tx.commit().await?;
-        Ok(answers)
+        Ok(answers
+            .into_iter()
+            .map(|a| a.unwrap_or_else(|| outcomes.next().unwrap_or(Err(StoreError::LeaseNotHeld))))
+            .collect())
     }
 
     pub(crate) async fn purge_leases(&self, before: i64) -> Result<u64> {
@@ -1284,113 +1274,150 @@ fn stale(job: JobId, version: i64, generation: i64, ev: i64, eg: i64) -> StoreEr
 }
 
 /// The bookkeeping of an accepted report, then commit.
-/// One report inside the caller's transaction: the fenced write, then the
-/// bookkeeping. On a refusal the caller rolls back what was written.
-async fn report_in(
+/// Reports inside the caller's write transaction, decided in order against
+/// one read of their leases and candidates, then written with one statement
+/// per table. A report is accepted when its lease is live and its worker's,
+/// and every result is for a candidate still leased under it — also after
+/// the reports before it in the batch (a duplicate of an accepted report is
+/// `AlreadyReported`). Refused reports write nothing.
+async fn report_batch_in(
     tx: &mut Tx,
-    lease: LeaseId,
-    worker: WorkerId,
-    encoded: &[validate::EncodedResult],
+    reports: &[(LeaseId, WorkerId, &[validate::EncodedResult])],
     now: i64,
-) -> Result<ReportOutcome> {
-    let lease_text = lease.to_string();
-    let row = match lease_row(tx, lease).await? {
-        Some(r) if r.worker_id == worker => r,
-        _ => return Err(StoreError::LeaseNotHeld),
-    };
-    if row.is_live(now) {
-        // Fenced write, one statement for the whole report: only candidates
-        // still leased under this lease. (The `+` keeps SQLite from driving
-        // the update from the lease index: it looks each item up by key.)
-        let payload = serde_json::to_string(
-            &encoded
-                .iter()
-                .map(|e| (e.job_id.to_string(), e.candidate_id, e.result.as_str()))
-                .collect::<Vec<_>>(),
-        )
-        .unwrap_or_else(|_| "[]".into());
-        // A partial match is undone before the refusal is explained.
-        sqlx::query("SAVEPOINT fenced").execute(&mut **tx).await?;
-        let done: Vec<(String, i64, i64, Vec<u8>)> = sqlx::query_as(
-            "UPDATE candidates SET status = 'done', result = v.result, done_at = ?1 \
-             FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id, \
-                          value ->> 2 AS result FROM json_each(?2)) AS v \
-             WHERE candidates.job_id = v.job_id \
-               AND candidates.candidate_id = v.candidate_id \
-               AND +candidates.lease_id = ?3 AND +candidates.status = 'leased' \
-             RETURNING candidates.job_id, candidates.candidate_id, \
-                       candidates.generation, candidates.cache_key",
-        )
-        .bind(now)
-        .bind(&payload)
-        .bind(&lease_text)
-        .fetch_all(&mut **tx)
-        .await?;
-        if done.len() == encoded.len() {
-            sqlx::query("RELEASE fenced").execute(&mut **tx).await?;
-            return finish_report(tx, &lease_text, worker, encoded, done, now).await;
-        }
-        sqlx::query("ROLLBACK TO fenced").execute(&mut **tx).await?;
-        sqlx::query("RELEASE fenced").execute(&mut **tx).await?;
+) -> Result<Vec<Result<ReportOutcome>>> {
+    if reports.is_empty() {
+        return Ok(Vec::new());
     }
-    // Why: the candidates as this transaction sees them (an earlier report of
-    // the same batch may have taken them).
-    let current = current_candidates(tx, encoded).await?;
-    Err(validate::refusal(lease, row.is_expired(now), &current))
-}
-
-/// Status and lease of reported candidates, to explain a refusal.
-async fn current_candidates(
-    tx: &mut Tx,
-    encoded: &[validate::EncodedResult],
-) -> Result<Vec<Option<(CandidateStatus, Option<LeaseId>)>>> {
-    let payload = serde_json::to_string(
-        &encoded
-            .iter()
-            .map(|e| (e.job_id.to_string(), e.candidate_id))
-            .collect::<Vec<_>>(),
+    // The leases.
+    let lease_ids: Vec<String> = reports.iter().map(|r| r.0.to_string()).collect();
+    let rows: Vec<(String, String, String, i64)> = sqlx::query_as(
+        "SELECT id, worker_id, state, expires_at FROM leases \
+         WHERE id IN (SELECT value FROM json_each(?1))",
     )
-    .unwrap_or_else(|_| "[]".into());
-    let rows: Vec<(String, i64, String, Option<String>)> = sqlx::query_as(
-        "SELECT c.job_id, c.candidate_id, c.status, c.lease_id \
+    .bind(serde_json::to_string(&lease_ids).unwrap_or_else(|_| "[]".into()))
+    .fetch_all(&mut **tx)
+    .await?;
+    let mut leases: HashMap<LeaseId, validate::LeaseRow> = HashMap::with_capacity(rows.len());
+    for (lease, worker, state, expires_at) in rows {
+        leases.insert(
+            id("leases.id", &lease)?,
+            validate::LeaseRow {
+                worker_id: id("leases.worker_id", &worker)?,
+                state,
+                expires_at,
+            },
+        );
+    }
+    // The reported candidates as they are now.
+    let keys: Vec<(String, i64)> = reports
+        .iter()
+        .flat_map(|r| r.2.iter().map(|e| (e.job_id.to_string(), e.candidate_id)))
+        .collect();
+    /// (job, candidate, status, lease, generation, cache key) as stored.
+    type Row = (String, i64, String, Option<String>, i64, Vec<u8>);
+    let rows: Vec<Row> = sqlx::query_as(
+        "SELECT c.job_id, c.candidate_id, c.status, c.lease_id, c.generation, c.cache_key \
          FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id \
                FROM json_each(?1)) AS v \
          JOIN candidates c ON c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
     )
-    .bind(&payload)
+    .bind(serde_json::to_string(&keys).unwrap_or_else(|_| "[]".into()))
     .fetch_all(&mut **tx)
     .await?;
-    let mut found = HashMap::with_capacity(rows.len());
-    for (job, candidate, status, l) in rows {
-        let lease = l.map(|l| id("candidates.lease_id", &l)).transpose()?;
-        found.insert(
-            (id::<JobId>("candidates.job_id", &job)?, candidate),
-            (CandidateStatus::parse(&status)?, lease),
+    type Seen = (CandidateStatus, Option<LeaseId>, i64, Vec<u8>);
+    let mut candidates: HashMap<(JobId, i64), Seen> = HashMap::with_capacity(rows.len());
+    for (job, candidate, status, lease, generation, key) in rows {
+        let lease = lease.map(|l| id("candidates.lease_id", &l)).transpose()?;
+        candidates.insert(
+            (id("candidates.job_id", &job)?, candidate),
+            (CandidateStatus::parse(&status)?, lease, generation, key),
         );
     }
-    Ok(encoded
-        .iter()
-        .map(|e| found.get(&(e.job_id, e.candidate_id)).copied())
-        .collect())
-}
-
-/// The bookkeeping of an accepted report (the caller commits).
-async fn finish_report(
-    tx: &mut Tx,
-    lease: &str,
-    worker: WorkerId,
-    encoded: &[validate::EncodedResult],
-    done: Vec<(String, i64, i64, Vec<u8>)>,
-    now: i64,
-) -> Result<ReportOutcome> {
+    // Decide in order; an accepted report's candidates are done for the next.
+    let mut answers: Vec<Result<ReportOutcome>> = Vec::with_capacity(reports.len());
+    let mut accepted: Vec<usize> = Vec::new();
+    for (index, &(lease, worker, items)) in reports.iter().enumerate() {
+        let Some(row) = leases.get(&lease).filter(|r| r.worker_id == worker) else {
+            answers.push(Err(StoreError::LeaseNotHeld));
+            continue;
+        };
+        let held = |e: &validate::EncodedResult| {
+            matches!(
+                candidates.get(&(e.job_id, e.candidate_id)),
+                Some((CandidateStatus::Leased, Some(l), ..)) if *l == lease
+            )
+        };
+        if row.is_live(now) && items.iter().all(held) {
+            for e in items {
+                if let Some(c) = candidates.get_mut(&(e.job_id, e.candidate_id)) {
+                    c.0 = CandidateStatus::Done;
+                }
+            }
+            accepted.push(index);
+            answers.push(Ok(ReportOutcome {
+                accepted: items.len(),
+                ..ReportOutcome::default()
+            }));
+        } else {
+            let current: Vec<Option<(CandidateStatus, Option<LeaseId>)>> = items
+                .iter()
+                .map(|e| {
+                    candidates
+                        .get(&(e.job_id, e.candidate_id))
+                        .map(|c| (c.0, c.1))
+                })
+                .collect();
+            answers.push(Err(validate::refusal(lease, row.is_expired(now), &current)));
+        }
+    }
+    if accepted.is_empty() {
+        return Ok(answers);
+    }
+    // The writes of every accepted report, one statement per table.
+    let mut done = Vec::new();
+    let mut cache_rows = Vec::new();
     let mut per_job: BTreeMap<JobId, (i64, BTreeSet<i64>)> = BTreeMap::new();
-    let mut keys: HashMap<(JobId, i64), Vec<u8>> = HashMap::with_capacity(done.len());
-    for (job, candidate, generation, key) in done {
-        let job: JobId = id("candidates.job_id", &job)?;
-        let entry = per_job.entry(job).or_default();
-        entry.0 += 1;
-        entry.1.insert(generation);
-        keys.insert((job, candidate), key);
+    let mut per_worker: BTreeMap<String, i64> = BTreeMap::new();
+    for &index in &accepted {
+        let (lease, worker, items) = reports[index];
+        let lease_text = lease.to_string();
+        for e in items {
+            let Some((_, _, generation, key)) = candidates.get(&(e.job_id, e.candidate_id)) else {
+                return Err(StoreError::Corrupt("reported candidate vanished".into()));
+            };
+            done.push((
+                e.job_id.to_string(),
+                e.candidate_id,
+                e.result.as_str(),
+                lease_text.clone(),
+            ));
+            cache_rows.push((hex(key), e.result.as_str()));
+            let job = per_job.entry(e.job_id).or_default();
+            job.0 += 1;
+            job.1.insert(*generation);
+        }
+        *per_worker.entry(worker.to_string()).or_default() +=
+            i64::try_from(items.len()).unwrap_or(i64::MAX);
+    }
+    // (The `+` keeps SQLite from driving the update from the lease index: it
+    // looks each item up by key.)
+    let updated = sqlx::query(
+        "UPDATE candidates SET status = 'done', result = v.result, done_at = ?1 \
+         FROM (SELECT value ->> 0 AS job_id, value ->> 1 AS candidate_id, \
+                      value ->> 2 AS result, value ->> 3 AS lease_id FROM json_each(?2)) AS v \
+         WHERE candidates.job_id = v.job_id AND candidates.candidate_id = v.candidate_id \
+           AND +candidates.lease_id = v.lease_id AND +candidates.status = 'leased'",
+    )
+    .bind(now)
+    .bind(serde_json::to_string(&done).unwrap_or_else(|_| "[]".into()))
+    .execute(&mut **tx)
+    .await?
+    .rows_affected();
+    if updated != done.len() as u64 {
+        // Cannot happen while this transaction holds the write lock.
+        return Err(StoreError::Conflict {
+            what: "candidates changed while a report was written".into(),
+        });
     }
     for (job, (n, _)) in &per_job {
         sqlx::query(
@@ -1402,13 +1429,6 @@ async fn finish_report(
         .execute(&mut **tx)
         .await?;
     }
-    let mut cache_rows = Vec::with_capacity(encoded.len());
-    for item in encoded {
-        let Some(key) = keys.get(&(item.job_id, item.candidate_id)) else {
-            return Err(StoreError::Corrupt("reported candidate vanished".into()));
-        };
-        cache_rows.push((hex(key), item.result.as_str()));
-    }
     sqlx::query(
         "INSERT INTO eval_cache (cache_key, result, created_at) \
          SELECT unhex(value ->> 0), value ->> 1, ?2 FROM json_each(?1) \
@@ -1418,41 +1438,69 @@ async fn finish_report(
     .bind(now)
     .execute(&mut **tx)
     .await?;
-    let accepted = encoded.len();
     sqlx::query(
-        "UPDATE workers SET evaluations = evaluations + ?1, \
-         last_seen_at = max(last_seen_at, ?2) WHERE id = ?3",
+        "UPDATE workers SET evaluations = evaluations + v.n, \
+         last_seen_at = max(last_seen_at, ?1) \
+         FROM (SELECT value ->> 0 AS id, value ->> 1 AS n FROM json_each(?2)) AS v \
+         WHERE workers.id = v.id",
     )
-    .bind(i64::try_from(accepted).unwrap_or(i64::MAX))
     .bind(now)
-    .bind(worker.to_string())
+    .bind(
+        serde_json::to_string(&per_worker.into_iter().collect::<Vec<_>>())
+            .unwrap_or_else(|_| "[]".into()),
+    )
     .execute(&mut **tx)
     .await?;
-    let remaining: i64 = sqlx::query_scalar(
-        "SELECT count(*) FROM candidates WHERE lease_id = ?1 AND status = 'leased'",
+    // What each accepted lease still holds; the emptied ones are completed.
+    let accepted_leases: Vec<String> = accepted.iter().map(|&i| reports[i].0.to_string()).collect();
+    let remaining: Vec<(String, i64)> = sqlx::query_as(
+        "SELECT lease_id, count(*) FROM candidates \
+         WHERE lease_id IN (SELECT value FROM json_each(?1)) AND status = 'leased' \
+         GROUP BY lease_id",
     )
-    .bind(lease)
-    .fetch_one(&mut **tx)
+    .bind(serde_json::to_string(&accepted_leases).unwrap_or_else(|_| "[]".into()))
+    .fetch_all(&mut **tx)
     .await?;
-    if remaining == 0 {
-        sqlx::query("UPDATE leases SET state = 'completed' WHERE id = ?1")
-            .bind(lease)
-            .execute(&mut **tx)
-            .await?;
-    }
-    let mut completed_generations = Vec::new();
+    let remaining: HashMap<String, i64> = remaining.into_iter().collect();
+    let emptied: Vec<&String> = accepted_leases
+        .iter()
+        .filter(|l| !remaining.contains_key(*l))
+        .collect();
+    sqlx::query(
+        "UPDATE leases SET state = 'completed' WHERE id IN (SELECT value FROM json_each(?1))",
+    )
+    .bind(serde_json::to_string(&emptied).unwrap_or_else(|_| "[]".into()))
+    .execute(&mut **tx)
+    .await?;
+    // Generations this batch finished, told to the last report that touched them.
+    let mut finished: Vec<(JobId, i64)> = Vec::new();
     for (job, (_, generations)) in &per_job {
         for &generation in generations {
             if generation_complete(tx, *job, generation).await? {
-                completed_generations.push((*job, generation));
+                finished.push((*job, generation));
             }
         }
     }
-    Ok(ReportOutcome {
-        accepted,
-        remaining: usize::try_from(remaining).unwrap_or(0),
-        completed_generations,
-    })
+    for (&index, lease) in accepted.iter().zip(&accepted_leases) {
+        if let Ok(outcome) = &mut answers[index] {
+            outcome.remaining =
+                usize::try_from(remaining.get(lease).copied().unwrap_or(0)).unwrap_or(0);
+        }
+    }
+    for (job, generation) in finished {
+        let last = accepted.iter().rev().copied().find(|&i| {
+            reports[i].2.iter().any(|e| {
+                e.job_id == job
+                    && candidates
+                        .get(&(e.job_id, e.candidate_id))
+                        .is_some_and(|c| c.2 == generation)
+            })
+        });
+        if let Some(Ok(outcome)) = last.map(|i| &mut answers[i]) {
+            outcome.completed_generations.push((job, generation));
+        }
+    }
+    Ok(answers)
 }
 
 async fn insert_candidates(

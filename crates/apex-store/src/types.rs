@@ -356,7 +356,9 @@ pub struct LeasedCandidate {
     pub generation: i64,
     pub problem: String,
     pub problem_spec: Value,
-    pub x: Value,
+    /// The decision vector as stored: the JSON text of an array of numbers,
+    /// handed on unparsed (a herd's leases carry tens of thousands of them).
+    pub x_json: String,
 }
 
 /// One worker's request for work in [`crate::Store::lease_many`].

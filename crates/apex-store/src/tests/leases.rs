@@ -26,7 +26,8 @@ async fn lease_then_report_completes_the_generation() {
         assert_eq!(first.generation, 0);
         assert_eq!(first.problem, "dlc");
         assert_eq!(first.problem_spec, problem_spec());
-        assert_eq!(first.x, candidates(0, 1)[0].x);
+        let x: Value = serde_json::from_str(&first.x_json).unwrap();
+        assert_eq!(x, candidates(0, 1)[0].x);
         assert_eq!(s.queue_depth().await.unwrap(), 2);
 
         // A worker for another problem gets nothing.
