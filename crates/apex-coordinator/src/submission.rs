@@ -279,7 +279,31 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
 /// optimiser's population (elitist: they are the best found so far). Read off
 /// the job's stored state, so the jobs list needs no history query; a state
 /// that does not parse (or an empty population) gives an empty list.
+///
+/// The state is megabytes for a large population and changes only when the
+/// job's `version` does (each advance), so the answer is kept per (job,
+/// version): a dashboard polling a running job, or a jobs list, parses each
+/// state once.
 fn best_objectives(job: &Job, n_objectives: usize) -> Vec<f64> {
+    type Cache = std::sync::Mutex<std::collections::HashMap<(apex_store::JobId, i64), Vec<f64>>>;
+    static CACHE: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    let key = (job.id, job.version);
+    if let Some(best) = cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
+        return best;
+    }
+    let best = best_objectives_of_state(job, n_objectives);
+    if let Ok(mut c) = cache.lock() {
+        // Small bound: an evicted entry is only parsed again.
+        if c.len() >= 256 {
+            c.clear();
+        }
+        c.insert(key, best.clone());
+    }
+    best
+}
+
+fn best_objectives_of_state(job: &Job, n_objectives: usize) -> Vec<f64> {
     let Ok(optimiser) = serde_json::from_str::<apex_opt::Nsga2>(&job.state) else {
         return Vec::new();
     };
