@@ -211,7 +211,7 @@ pub async fn hypervolume_svg(
 ) -> ApiResult<Response> {
     caller.require_viewer()?;
     let job = team_job(&state, &caller, &id).await?;
-    let rows = state.store.history(caller.team, job.id).await?;
+    let rows = state.store.history_summary(caller.team, job.id).await?;
     let hv: Vec<(f64, f64)> = rows
         .iter()
         .filter_map(|r| r.hypervolume.map(|h| (r.generation as f64, h)))

@@ -192,13 +192,13 @@ pub async fn job_front(
 ) -> ApiResult<Json<FrontView>> {
     caller.require_viewer()?;
     let job = team_job(&state, &caller, &id).await?;
-    let history = state.store.history(caller.team, job.id).await?;
+    let latest = state.store.latest_generation(caller.team, job.id).await?;
     let problem = problem_of(&state, &job).await?;
     let spec = problem.problem().spec();
-    let (generation, points) = match history.last() {
+    let (generation, points) = match latest {
         Some(row) => (
             u64::try_from(row.generation).unwrap_or(0),
-            front_points(row.front.clone())?,
+            front_points(row.front)?,
         ),
         None => (0, Vec::new()),
     };
@@ -219,7 +219,7 @@ pub async fn job_history(
 ) -> ApiResult<Json<Vec<GenerationView>>> {
     caller.require_viewer()?;
     let id = job_id(&id)?;
-    let rows = state.store.history(caller.team, id).await?;
+    let rows = state.store.history_summary(caller.team, id).await?;
     Ok(Json(
         rows.into_iter()
             .map(|r| GenerationView {
@@ -227,7 +227,7 @@ pub async fn job_history(
                 evaluations: u64::try_from(r.evaluations).unwrap_or(0),
                 hypervolume: r.hypervolume,
                 feasible_share: r.feasible_share,
-                front_size: r.front.as_array().map_or(0, Vec::len),
+                front_size: usize::try_from(r.front_size).unwrap_or(0),
             })
             .collect(),
     ))

@@ -453,6 +453,25 @@ impl Store {
         dispatch!(self.history(team, job))
     }
 
+    /// The job's history without the fronts, oldest generation first: what
+    /// a convergence chart needs, at a small fraction of the reading.
+    pub async fn history_summary(
+        &self,
+        team: TeamId,
+        job: JobId,
+    ) -> Result<Vec<GenerationSummary>> {
+        dispatch!(self.history_summary(team, job))
+    }
+
+    /// The latest history row, front included; `None` before the first advance.
+    pub async fn latest_generation(
+        &self,
+        team: TeamId,
+        job: JobId,
+    ) -> Result<Option<GenerationRecord>> {
+        dispatch!(self.latest_generation(team, job))
+    }
+
     /// The front of the latest history row; `None` before the first advance.
     pub async fn front(&self, team: TeamId, job: JobId) -> Result<Option<Value>> {
         dispatch!(self.front(team, job))

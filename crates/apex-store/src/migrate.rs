@@ -26,6 +26,11 @@ pub(crate) const SQLITE: Embedded = &[
         "job states",
         include_str!("../../../migrations/sqlite/0002_job_states.sql"),
     ),
+    (
+        3,
+        "front size",
+        include_str!("../../../migrations/sqlite/0003_front_size.sql"),
+    ),
 ];
 
 pub(crate) const POSTGRES: Embedded = &[
@@ -38,6 +43,11 @@ pub(crate) const POSTGRES: Embedded = &[
         2,
         "job states",
         include_str!("../../../migrations/postgres/0002_job_states.sql"),
+    ),
+    (
+        3,
+        "front size",
+        include_str!("../../../migrations/postgres/0003_front_size.sql"),
     ),
 ];
 

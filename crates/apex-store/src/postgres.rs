@@ -13,7 +13,7 @@ use uuid::Uuid;
 use crate::error::map_constraint;
 use crate::hash::{cache_key, new_secret, secret_hash};
 use crate::types::*;
-use crate::validate::{self, collect_results, parse_json, stored_u64, LeaseRow};
+use crate::validate::{self, collect_results, parse_json, stored_u64, summary_of, LeaseRow};
 use crate::{migrate, Result, StoreError, StoreOptions};
 
 #[derive(Clone, Debug)]
@@ -675,7 +675,8 @@ impl PgStore {
             .await?;
         sqlx::query(
             "INSERT INTO generations (job_id, generation, evaluations, hypervolume, \
-             feasible_share, front, created_at) VALUES ($1, $2, $3, $4, $5, $6, $7)",
+             feasible_share, front, created_at, front_size) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(job.0)
         .bind(generation)
@@ -684,6 +685,7 @@ impl PgStore {
         .bind(advance.stats.feasible_share)
         .bind(&encoded.front)
         .bind(now)
+        .bind(encoded.front_size)
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -736,6 +738,52 @@ impl PgStore {
                 },
             )
             .collect()
+    }
+
+    pub(crate) async fn history_summary(
+        &self,
+        team: TeamId,
+        job: JobId,
+    ) -> Result<Vec<GenerationSummary>> {
+        self.job_of_team(team, job).await?;
+        type Row = (i64, i64, Option<f64>, f64, i64, i64);
+        let rows: Vec<Row> = sqlx::query_as(
+            "SELECT generation, evaluations, hypervolume, feasible_share, front_size, created_at \
+             FROM generations WHERE job_id = $1 ORDER BY generation",
+        )
+        .bind(job.0)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(summary_of).collect())
+    }
+
+    pub(crate) async fn latest_generation(
+        &self,
+        team: TeamId,
+        job: JobId,
+    ) -> Result<Option<GenerationRecord>> {
+        self.job_of_team(team, job).await?;
+        type Row = (i64, i64, Option<f64>, f64, String, i64);
+        let row: Option<Row> = sqlx::query_as(
+            "SELECT generation, evaluations, hypervolume, feasible_share, front, created_at \
+             FROM generations WHERE job_id = $1 ORDER BY generation DESC LIMIT 1",
+        )
+        .bind(job.0)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(
+            |(generation, evaluations, hypervolume, feasible_share, front, created_at)| {
+                Ok(GenerationRecord {
+                    generation,
+                    evaluations,
+                    hypervolume,
+                    feasible_share,
+                    front: parse_json("front", &front)?,
+                    created_at,
+                })
+            },
+        )
+        .transpose()
     }
 
     pub(crate) async fn front(&self, team: TeamId, job: JobId) -> Result<Option<Value>> {

@@ -442,6 +442,18 @@ pub struct GenerationRecord {
     pub created_at: i64,
 }
 
+/// One row of a job's history without its front (see [`crate::Store::history_summary`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenerationSummary {
+    pub generation: i64,
+    pub evaluations: i64,
+    pub hypervolume: Option<f64>,
+    pub feasible_share: f64,
+    /// Points of the front stored for this generation.
+    pub front_size: i64,
+    pub created_at: i64,
+}
+
 /// Whether the job goes on after this advance.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum AdvanceTo {

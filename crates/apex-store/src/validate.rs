@@ -226,6 +226,8 @@ impl LeaseRow {
 /// Checks an advance request before the transaction.
 pub(crate) struct EncodedAdvance<'a> {
     pub front: String,
+    /// Points of the front (an array; anything else counts 0).
+    pub front_size: i64,
     /// Checked, encoded once the job's problem hash is read.
     pub candidates: &'a [NewCandidate],
     pub complete: bool,
@@ -264,6 +266,10 @@ pub(crate) fn advance(advance: &Advance) -> Result<EncodedAdvance<'_>> {
     };
     Ok(EncodedAdvance {
         front: to_json(&stats.front),
+        front_size: stats
+            .front
+            .as_array()
+            .map_or(0, |a| i64::try_from(a.len()).unwrap_or(i64::MAX)),
         candidates,
         complete,
     })
@@ -372,6 +378,27 @@ pub(crate) fn group_asks(asks: &[crate::LeaseAsk], known: &[bool]) -> Vec<Vec<(u
         }
     }
     groups.into_iter().map(|g| g.2).collect()
+}
+
+/// A history row as read without its front.
+pub(crate) fn summary_of(
+    (generation, evaluations, hypervolume, feasible_share, front_size, created_at): (
+        i64,
+        i64,
+        Option<f64>,
+        f64,
+        i64,
+        i64,
+    ),
+) -> crate::GenerationSummary {
+    crate::GenerationSummary {
+        generation,
+        evaluations,
+        hypervolume,
+        feasible_share,
+        front_size,
+        created_at,
+    }
 }
 
 #[cfg(test)]

@@ -181,6 +181,20 @@ async fn advance_checks_completeness_records_history_and_completes() {
             s.front(r.team, job).await.unwrap(),
             Some(json!([[0.5, 0.5]]))
         );
+        // The summary is the history without the fronts, their sizes kept.
+        let summary = s.history_summary(r.team, job).await.unwrap();
+        let sizes: Vec<(i64, i64)> = summary
+            .iter()
+            .map(|g| (g.generation, g.front_size))
+            .collect();
+        assert_eq!(sizes, vec![(0, 2), (1, 1)]);
+        assert_eq!(summary[0].hypervolume, Some(0.75));
+        assert_eq!(summary[1].feasible_share, 0.5);
+        assert_eq!(summary[1].created_at, T0 + 6);
+        assert_eq!(
+            s.latest_generation(r.team, job).await.unwrap().as_ref(),
+            history.last()
+        );
 
         // Completed is terminal for advances too.
         let mut again = advance_to_next(2, 1, 40);
