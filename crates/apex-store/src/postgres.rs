@@ -724,20 +724,7 @@ impl PgStore {
         .bind(job.0)
         .fetch_all(&self.pool)
         .await?;
-        rows.into_iter()
-            .map(
-                |(generation, evaluations, hypervolume, feasible_share, front, created_at)| {
-                    Ok(GenerationRecord {
-                        generation,
-                        evaluations,
-                        hypervolume,
-                        feasible_share,
-                        front: parse_json("front", &front)?,
-                        created_at,
-                    })
-                },
-            )
-            .collect()
+        rows.into_iter().map(validate::record_of).collect()
     }
 
     pub(crate) async fn history_summary(
@@ -771,19 +758,7 @@ impl PgStore {
         .bind(job.0)
         .fetch_optional(&self.pool)
         .await?;
-        row.map(
-            |(generation, evaluations, hypervolume, feasible_share, front, created_at)| {
-                Ok(GenerationRecord {
-                    generation,
-                    evaluations,
-                    hypervolume,
-                    feasible_share,
-                    front: parse_json("front", &front)?,
-                    created_at,
-                })
-            },
-        )
-        .transpose()
+        row.map(validate::record_of).transpose()
     }
 
     pub(crate) async fn front(&self, team: TeamId, job: JobId) -> Result<Option<Value>> {
@@ -904,16 +879,7 @@ impl PgStore {
             picks.truncate(usize::try_from(need).unwrap_or(usize::MAX));
             shares.extend(validate::share_out(&group, picks));
         }
-        let mut answers: Vec<Result<Option<Lease>>> = known
-            .iter()
-            .map(|&k| {
-                if k {
-                    Ok(None)
-                } else {
-                    Err(StoreError::NotFound { what: "worker" })
-                }
-            })
-            .collect();
+        let mut answers = validate::initial_lease_answers(&known);
         if shares.is_empty() {
             tx.commit().await?;
             return Ok(answers);

@@ -380,6 +380,42 @@ pub(crate) fn group_asks(asks: &[crate::LeaseAsk], known: &[bool]) -> Vec<Vec<(u
     groups.into_iter().map(|g| g.2).collect()
 }
 
+/// The first answer of each ask of `lease_many`: nothing yet for a known
+/// worker, `NotFound` for an unknown one.
+pub(crate) fn initial_lease_answers(known: &[bool]) -> Vec<Result<Option<crate::Lease>>> {
+    known
+        .iter()
+        .map(|&k| {
+            if k {
+                Ok(None)
+            } else {
+                Err(StoreError::NotFound { what: "worker" })
+            }
+        })
+        .collect()
+}
+
+/// A history row as read with its front (`front` still JSON text).
+pub(crate) fn record_of(
+    (generation, evaluations, hypervolume, feasible_share, front, created_at): (
+        i64,
+        i64,
+        Option<f64>,
+        f64,
+        String,
+        i64,
+    ),
+) -> Result<crate::GenerationRecord> {
+    Ok(crate::GenerationRecord {
+        generation,
+        evaluations,
+        hypervolume,
+        feasible_share,
+        front: parse_json("front", &front)?,
+        created_at,
+    })
+}
+
 /// A history row as read without its front.
 pub(crate) fn summary_of(
     (generation, evaluations, hypervolume, feasible_share, front_size, created_at): (
