@@ -14,6 +14,8 @@
 
 #![cfg(unix)]
 
+mod common;
+
 use std::fs::File;
 use std::io::{Read, Write};
 use std::path::PathBuf;
@@ -21,6 +23,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
+
+use common::{free_port, postgres_admin_url, psql};
 
 const ADMIN: &str = "fleet-admin-token";
 /// Short, so that a killed worker's lease runs out quickly.
@@ -41,26 +45,6 @@ enum Engine {
 }
 
 // ---------------------------------------------------------------- databases
-
-fn postgres_url() -> String {
-    std::env::var("APEX_TEST_POSTGRES_URL")
-        .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".to_owned())
-}
-
-/// Runs one SQL statement with `psql` (bounded by a connect timeout).
-fn psql(url: &str, sql: &str) -> Result<(), String> {
-    let out = Command::new("psql")
-        .args(["-X", "-q", "-v", "ON_ERROR_STOP=1", "-d", url, "-c", sql])
-        .env("PGCONNECT_TIMEOUT", "5")
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| format!("cannot run psql: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(String::from_utf8_lossy(&out.stderr).trim().to_owned())
-    }
-}
 
 /// A fresh, empty database; a PostgreSQL one is dropped with `self`, even
 /// when the test panics.
@@ -84,7 +68,7 @@ impl TestDb {
                 })
             }
             Engine::Postgres => {
-                let admin_url = postgres_url();
+                let admin_url = postgres_admin_url();
                 if let Err(e) = psql(&admin_url, "SELECT 1") {
                     if std::env::var("CI").as_deref() == Ok("true") {
                         panic!("CI=true but PostgreSQL at {admin_url} is not reachable: {e}");
@@ -167,14 +151,6 @@ impl Drop for Proc {
     fn drop(&mut self) {
         self.kill9();
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// One coordinator (restartable on the same port and database), its

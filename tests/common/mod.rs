@@ -1,6 +1,7 @@
-//! Helpers shared by `deploy_files.rs` and `multihost_netns.rs`: fresh
-//! PostgreSQL databases through `psql`, child processes with their stderr in
-//! a file (killed when dropped), and a bare HTTP/1.0 GET.
+//! Helpers shared by `deploy_files.rs`, `multihost_netns.rs` and
+//! `service_fleet.rs`: fresh PostgreSQL databases through `psql`, child
+//! processes with their stderr in a file (killed when dropped), and a bare
+//! HTTP/1.0 GET.
 //!
 //! Each test file uses a part of this module only.
 #![allow(dead_code)]
