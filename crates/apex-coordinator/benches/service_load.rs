@@ -440,6 +440,9 @@ fn long_poll(engine: Engine) {
     const BATCH: u32 = 10;
     const POPULATION: usize = WORKERS * BATCH as usize;
     let generations: u32 = env_or("APEX_BENCH_LONG_POLL_GENERATIONS", 5);
+    // How long a simulated worker takes over its batch before it reports
+    // (0: report at once, the zero-cost problem).
+    let evaluation = Duration::from_millis(env_or("APEX_BENCH_EVAL_MS", 0));
     let rt = client_runtime();
     let Some(db) = rt.block_on(Database::open(engine)) else {
         return;
@@ -480,6 +483,9 @@ fn long_poll(engine: Engine) {
                             if let Ok(mut g) = grants.lock() {
                                 g.push((generation, asked, got));
                             }
+                            if !evaluation.is_zero() {
+                                tokio::time::sleep(evaluation).await;
+                            }
                             client.report(worker, &grant).await;
                         }
                         (None, _) => {
@@ -507,7 +513,7 @@ fn long_poll(engine: Engine) {
         }
     });
     let first = first_grant.lock().map(|f| f.clone()).unwrap_or_default();
-    let mut latencies_ms: Vec<f64> = grants
+    let latencies: Vec<(usize, f64)> = grants
         .lock()
         .map(|g| g.clone())
         .unwrap_or_default()
@@ -515,9 +521,31 @@ fn long_poll(engine: Engine) {
         .filter_map(|(generation, asked, got)| {
             let available = first.get(generation).copied().flatten()?;
             let from = asked.max(available);
-            Some(got.saturating_duration_since(from).as_secs_f64() * 1e3)
+            Some((
+                generation,
+                got.saturating_duration_since(from).as_secs_f64() * 1e3,
+            ))
         })
         .collect();
+    // Per generation, to see which herd is slow.
+    for generation in 0..first.len() {
+        let mut of: Vec<f64> = latencies
+            .iter()
+            .filter(|(g, _)| *g == generation)
+            .map(|(_, ms)| *ms)
+            .collect();
+        if of.is_empty() {
+            continue;
+        }
+        of.sort_by(f64::total_cmp);
+        println!(
+            "  generation {generation}: {} grants, p50 {:.1} ms, max {:.1} ms",
+            of.len(),
+            of[of.len() / 2],
+            of[of.len() - 1]
+        );
+    }
+    let mut latencies_ms: Vec<f64> = latencies.into_iter().map(|(_, ms)| ms).collect();
     latencies_ms.sort_by(f64::total_cmp);
     let pct = |p: f64| -> f64 {
         if latencies_ms.is_empty() {

@@ -25,12 +25,15 @@ use std::sync::{Arc, Mutex};
 
 use apex_opt::{indicators, Evaluation, Nsga2, TellError, PROGRESS_HYPERVOLUME_MAX_OBJECTIVES};
 use apex_proto::{FrontPoint, ProblemRef};
-use apex_store::{Advance, AdvanceTo, GenerationStats, JobId, JobStatus, Store, StoreError};
+use apex_store::{
+    Advance, AdvanceTo, GenerationStats, Handout, JobId, JobStatus, Store, StoreError,
+};
 use serde_json::Value;
 use tokio::sync::{watch, Notify};
 
 use crate::now_ms;
 use crate::submission::{budget_of, build_problem, candidates_of, BuiltProblem};
+use crate::waiting::WaitingRoom;
 
 /// Built problems by job, shared by the driver and the request handlers
 /// (building the corner runs its baseline simulation).
@@ -74,6 +77,11 @@ pub struct DriverHandles {
     pub poke: Arc<Notify>,
     /// Woken when new candidates may be available (lease long-polls wait on it).
     pub work: Arc<Notify>,
+    /// Lease requests parked for work: an advance leases the new generation
+    /// to them as it writes it (see `waiting.rs`).
+    pub waiting: WaitingRoom,
+    /// Length of the leases handed out so.
+    pub lease_ms: i64,
 }
 
 /// Why a job could not be advanced (turned into a failed job).
@@ -138,7 +146,7 @@ pub async fn step(
     for id in store.jobs_ready_to_advance().await? {
         // Advance as long as whole generations come from the cache.
         for _ in 0..1000 {
-            match advance_job(store, problems, id).await {
+            match advance_job(store, problems, handles, id).await {
                 Ok(Some(again)) => {
                     handles.work.notify_waiters();
                     if !again {
@@ -161,12 +169,14 @@ pub async fn step(
     Ok(())
 }
 
-/// Advances one job past its current generation if it is complete.
+/// Advances one job past its current generation if it is complete, leasing
+/// the new generation to the lease requests parked in `handles.waiting`.
 /// `Ok(Some(again))`: advanced (`again` when the new generation is already
 /// complete); `Ok(None)`: nothing to do, or another coordinator did it.
 pub async fn advance_job(
     store: &Store,
     problems: &ProblemCache,
+    handles: &DriverHandles,
     id: JobId,
 ) -> Result<Option<bool>, AdvanceError> {
     let job = store.load_job(id).await?;
@@ -182,7 +192,11 @@ pub async fn advance_job(
         .await
         .map_err(AdvanceError::Fatal)?;
     let problem = built.problem();
-    let mut optimiser: Nsga2 = serde_json::from_str(&job.state)
+    let state = job
+        .state
+        .as_deref()
+        .ok_or_else(|| AdvanceError::Fatal("the job has no optimiser state".into()))?;
+    let mut optimiser: Nsga2 = serde_json::from_str(state)
         .map_err(|e| AdvanceError::Fatal(format!("the optimiser state cannot be read: {e}")))?;
     let expected_generation = u32::try_from(job.generation)
         .map_err(|_| AdvanceError::Fatal("generation out of range".into()))?;
@@ -222,6 +236,14 @@ pub async fn advance_job(
     } else {
         AdvanceTo::Next(candidates_of(&optimiser))
     };
+    let waiting = match &to {
+        AdvanceTo::Next(candidates) => {
+            handles
+                .waiting
+                .take_for(job.team_id, &job.problem, candidates.len())
+        }
+        AdvanceTo::Complete => Default::default(),
+    };
     let state = serde_json::to_string(&optimiser)
         .map_err(|e| AdvanceError::Fatal(format!("serialising the optimiser state: {e}")))?;
     let advance = Advance {
@@ -231,8 +253,19 @@ pub async fn advance_job(
         stats,
         to,
     };
-    match store.advance_generation(id, &advance, now_ms()).await {
-        Ok(outcome) => Ok(Some(outcome.generation_complete && !done)),
+    let handout = Handout {
+        asks: waiting.asks(),
+        lease_ms: handles.lease_ms,
+    };
+    // On an error `waiting` is dropped unanswered: its requests look again.
+    match store
+        .advance_generation_with(id, &advance, handout, now_ms())
+        .await
+    {
+        Ok((outcome, leases)) => {
+            waiting.answer(leases);
+            Ok(Some(outcome.generation_complete && !done))
+        }
         // Another coordinator advanced it first, or the job was cancelled or
         // paused meanwhile, or a candidate went back: all fine, nothing written.
         Err(

@@ -28,6 +28,7 @@ mod routes;
 mod startup;
 mod state;
 pub mod submission;
+mod waiting;
 
 pub use auth::{Caller, ADMIN_TEAM};
 pub use config::Config;

@@ -23,7 +23,7 @@ use crate::error::{ApiError, ApiResult};
 use crate::extract::{parse_candidate, parse_id, ApiJson};
 use crate::now_ms;
 use crate::state::AppState;
-use crate::submission::{job_view, store_status, BuiltProblem, ValidJob};
+use crate::submission::{best_objectives, job_view, store_status, BuiltProblem, ValidJob};
 
 // ---- jobs ---------------------------------------------------------------
 
@@ -33,6 +33,11 @@ pub(crate) fn job_id(text: &str) -> ApiResult<JobId> {
 
 pub(crate) async fn team_job(state: &AppState, caller: &Caller, id: &str) -> ApiResult<Job> {
     Ok(state.store.get_job(caller.team, job_id(id)?).await?)
+}
+
+/// The API's view of a job (its best objectives from the cached state digest).
+async fn view_of(state: &AppState, job: &Job) -> ApiResult<JobView> {
+    job_view(job, best_objectives(&state.store, job).await)
 }
 
 pub async fn submit_job(
@@ -46,23 +51,31 @@ pub async fn submit_job(
     let valid = tokio::task::spawn_blocking(move || ValidJob::parse(&sub))
         .await
         .map_err(|e| ApiError::internal(&e))??;
-    let now = now_ms();
-    let job = state
+    // Workers parked for work get the first generation as it is written
+    // (see `waiting.rs`); the job starts running in the same transaction.
+    let waiting =
+        state
+            .driver
+            .waiting
+            .take_for(caller.team, &valid.new_job.problem, valid.candidates.len());
+    let handout = apex_store::Handout {
+        asks: waiting.asks(),
+        lease_ms: state.config.lease_ms(),
+    };
+    let (job, leases) = state
         .store
-        .create_job(caller.team, &valid.new_job, &valid.candidates, now)
+        .create_started_job(
+            caller.team,
+            &valid.new_job,
+            &valid.candidates,
+            handout,
+            now_ms(),
+        )
         .await?;
-    match state
-        .store
-        .apply_action(caller.team, job.id, JobAction::Start, now)
-        .await
-    {
-        // The driver may have started it already.
-        Ok(_) | Err(StoreError::InvalidTransition { .. }) => {}
-        Err(e) => return Err(e.into()),
-    }
+    waiting.answer(leases);
     state.driver.work.notify_waiters();
     let job = state.store.get_job(caller.team, job.id).await?;
-    Ok((StatusCode::CREATED, Json(job_view(&job)?)))
+    Ok((StatusCode::CREATED, Json(view_of(&state, &job).await?)))
 }
 
 /// `?status=running,paused`.
@@ -113,7 +126,7 @@ pub async fn list_jobs(
     let mut views = Vec::new();
     for summary in state.store.list_jobs(caller.team, &statuses).await? {
         match state.store.get_job(caller.team, summary.id).await {
-            Ok(job) => views.push(job_view(&job)?),
+            Ok(job) => views.push(view_of(&state, &job).await?),
             Err(StoreError::NotFound { .. }) => {}
             Err(e) => return Err(e.into()),
         }
@@ -127,7 +140,8 @@ pub async fn show_job(
     Path(id): Path<String>,
 ) -> ApiResult<Json<JobView>> {
     caller.require_viewer()?;
-    Ok(Json(job_view(&team_job(&state, &caller, &id).await?)?))
+    let job = team_job(&state, &caller, &id).await?;
+    Ok(Json(view_of(&state, &job).await?))
 }
 
 async fn act(
@@ -144,9 +158,8 @@ async fn act(
         .await?;
     state.driver.work.notify_waiters();
     state.driver.poke.notify_one();
-    Ok(Json(job_view(
-        &state.store.get_job(caller.team, id).await?,
-    )?))
+    let job = state.store.get_job(caller.team, id).await?;
+    Ok(Json(view_of(&state, &job).await?))
 }
 
 pub async fn cancel_job(
@@ -318,7 +331,8 @@ pub async fn job_timeseries(
 }
 
 fn progress_of(job: &Job) -> ApiResult<ProgressEvent> {
-    let v = job_view(job)?;
+    // A progress event carries no objectives: the state is not needed.
+    let v = job_view(job, Vec::new())?;
     Ok(ProgressEvent {
         job_id: v.id,
         status: v.status,
@@ -482,6 +496,12 @@ pub async fn lease(
     // A team's own worker tokens serve only that team's jobs; the admin
     // team's (and `APEX_WORKER_TOKEN`, the fleet-wide one) serve every team.
     let team = (caller.team != state.admin_team).then_some(caller.team);
+    let ask = apex_store::LeaseAsk {
+        worker,
+        team,
+        max_n: req.max_candidates as usize,
+        problems,
+    };
     let deadline = Instant::now() + Duration::from_millis(req.wait_ms);
     let mut shutdown = state.shutdown.clone();
     loop {
@@ -490,83 +510,87 @@ pub async fn lease(
         let notified = state.driver.work.notified();
         tokio::pin!(notified);
         notified.as_mut().enable();
-        let lease = state
-            .leases
-            .lease(apex_store::LeaseAsk {
-                worker,
-                team,
-                max_n: req.max_candidates as usize,
-                problems: problems.clone(),
-            })
-            .await?;
-        if let Some(lease) = lease {
-            return Ok(Json(grant_of(lease)?).into_response());
+        if let Some(lease) = state.leases.lease(ask.clone()).await? {
+            return grant_of(lease);
         }
         let now = Instant::now();
         if now >= deadline || *state.shutdown.borrow() {
             return Ok(StatusCode::NO_CONTENT.into_response());
         }
-        // Also look again now and then: another coordinator's work does not
-        // wake this process.
+        // Park in the waiting room: a generation this coordinator writes is
+        // leased to parked requests as it is written. Also look again now
+        // and then: another coordinator's work does not wake this process.
+        let (ticket, mut handed) = state.driver.waiting.wait(ask.clone());
         let nap = (deadline - now).min(Duration::from_millis(500));
         tokio::select! {
+            answer = &mut handed => {
+                if let Ok(Some(lease)) = answer {
+                    return grant_of(lease);
+                }
+                // Taken but nothing left for it: look again.
+                continue;
+            }
             _ = notified => {}
             _ = tokio::time::sleep(nap) => {}
             _ = shutdown.changed() => {}
         }
+        if !state.driver.waiting.leave(ticket) {
+            // A generation write took this request just now: its answer
+            // comes (a lease, or nothing), and no second look may run first.
+            if let Ok(Some(lease)) = handed.await {
+                return grant_of(lease);
+            }
+        }
     }
 }
 
-/// The wire shape of [`apex_proto::LeaseGrant`], written without parsing the decision
-/// vectors: they go out as the JSON text the store holds (exact, and a
-/// herd's grants carry tens of thousands of them). The field names are
-/// those of `LeaseGrant` and `LeaseItem`; the API tests read grants back as
-/// a `LeaseGrant`.
-#[derive(serde::Serialize)]
-struct GrantOut {
-    lease_id: uuid::Uuid,
-    expires_at_ms: i64,
-    items: Vec<ItemOut>,
-}
-
-#[derive(serde::Serialize)]
-struct ItemOut {
-    job_id: uuid::Uuid,
-    candidate_id: u64,
-    generation: u64,
-    problem: std::sync::Arc<ProblemRef>,
-    x: Box<serde_json::value::RawValue>,
-}
-
-fn grant_of(lease: apex_store::Lease) -> ApiResult<GrantOut> {
-    // One problem per job, parsed once.
-    let mut problems: Vec<(JobId, std::sync::Arc<ProblemRef>)> = Vec::new();
-    let mut items = Vec::with_capacity(lease.items.len());
-    for c in lease.items {
-        let problem = match problems.iter().find(|(j, _)| *j == c.job_id) {
-            Some((_, p)) => p.clone(),
+/// The JSON body of a grant, [`apex_proto::LeaseGrant`] written by hand: the
+/// decision vectors go out as the JSON text the store holds (exact, never
+/// parsed or re-checked: the store wrote that text itself), and each job's
+/// problem is serialised once, not once per item. A herd's grants carry tens
+/// of thousands of vectors, so this is the coordinator's part of a herd's
+/// latency. The field names are those of `LeaseGrant` and `LeaseItem`; the
+/// API tests read grants back as a `LeaseGrant`.
+fn grant_of(lease: apex_store::Lease) -> ApiResult<Response> {
+    use std::fmt::Write as _;
+    let mut problems: Vec<(JobId, String)> = Vec::new();
+    let size: usize = lease.items.iter().map(|c| c.x_json.len() + 128).sum();
+    let mut body = String::with_capacity(size + 96);
+    let _ = write!(
+        body,
+        "{{\"lease_id\":\"{}\",\"expires_at_ms\":{},\"items\":[",
+        lease.id.0, lease.expires_at
+    );
+    for (k, c) in lease.items.into_iter().enumerate() {
+        let problem = match problems.iter().position(|(j, _)| *j == c.job_id) {
+            Some(i) => i,
             None => {
                 let p: ProblemRef =
                     serde_json::from_value(c.problem_spec).map_err(|e| ApiError::internal(&e))?;
-                let p = std::sync::Arc::new(p);
-                problems.push((c.job_id, p.clone()));
-                p
+                let text = serde_json::to_string(&p).map_err(|e| ApiError::internal(&e))?;
+                problems.push((c.job_id, text));
+                problems.len() - 1
             }
         };
-        items.push(ItemOut {
-            job_id: c.job_id.0,
-            candidate_id: c.candidate_id,
-            generation: u64::try_from(c.generation).unwrap_or(0),
-            problem,
-            x: serde_json::value::RawValue::from_string(c.x_json)
-                .map_err(|e| ApiError::internal(&e))?,
-        });
+        if k > 0 {
+            body.push(',');
+        }
+        let _ = write!(
+            body,
+            "{{\"job_id\":\"{}\",\"candidate_id\":{},\"generation\":{},\"problem\":{},\"x\":{}}}",
+            c.job_id.0,
+            c.candidate_id,
+            u64::try_from(c.generation).unwrap_or(0),
+            problems[problem].1,
+            c.x_json
+        );
     }
-    Ok(GrantOut {
-        lease_id: lease.id.0,
-        expires_at_ms: lease.expires_at,
-        items,
-    })
+    body.push_str("]}");
+    Ok((
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        body,
+    )
+        .into_response())
 }
 
 pub async fn heartbeat(
@@ -855,8 +879,16 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
          apex_leases_expired_total {}\n\
          # HELP apex_workers_alive Workers seen recently.\n\
          # TYPE apex_workers_alive gauge\n\
-         apex_workers_alive {}\n",
-        m.evaluations_total, m.queue_depth, m.leased, m.leases_expired_total, m.workers_alive
+         apex_workers_alive {}\n\
+         # HELP apex_leases_handed_out_total Leases this coordinator gave parked lease requests as it wrote a generation.\n\
+         # TYPE apex_leases_handed_out_total counter\n\
+         apex_leases_handed_out_total {}\n",
+        m.evaluations_total,
+        m.queue_depth,
+        m.leased,
+        m.leases_expired_total,
+        m.workers_alive,
+        state.driver.waiting.handed_out()
     );
     Ok((
         [(

@@ -160,7 +160,8 @@ impl Application {
             })?
             .port();
         let (shutdown_tx, shutdown_rx) = watch::channel(false);
-        let leases = crate::dispatch::LeaseDispatcher::start(store.clone(), config.lease_ms());
+        let lease_ms = config.lease_ms();
+        let leases = crate::dispatch::LeaseDispatcher::start(store.clone(), lease_ms);
         let reports = crate::dispatch::ReportDispatcher::start(store.clone());
         let state = AppState {
             store,
@@ -172,6 +173,8 @@ impl Application {
             driver: DriverHandles {
                 poke: Arc::new(Notify::new()),
                 work: Arc::new(Notify::new()),
+                waiting: Default::default(),
+                lease_ms,
             },
             shutdown: shutdown_rx,
             workers: Arc::new(Mutex::new(HashMap::new())),

@@ -284,15 +284,37 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
 /// job's `version` does (each advance), so the answer is kept per (job,
 /// version): a dashboard polling a running job, or a jobs list, parses each
 /// state once.
-fn best_objectives(job: &Job, n_objectives: usize) -> Vec<f64> {
+/// The best value of each objective over the feasible population, from the
+/// optimiser state. Cached per (job, version), so the state — megabytes for
+/// a large population — is read and parsed once per generation, not once per
+/// look at the job.
+pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
     type Cache = std::sync::Mutex<std::collections::HashMap<(apex_store::JobId, i64), Vec<f64>>>;
     static CACHE: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
-    let key = (job.id, job.version);
-    if let Some(best) = cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
+    if let Some(best) = cache
+        .lock()
+        .ok()
+        .and_then(|c| c.get(&(job.id, job.version)).cloned())
+    {
         return best;
     }
-    let best = best_objectives_of_state(job, n_objectives);
+    let Ok(n_objectives) = budget_of(job).map(|b| b.objective_names.len()) else {
+        return Vec::new();
+    };
+    let loaded = match &job.state {
+        Some(_) => job.clone(),
+        None => match store.load_job(job.id).await {
+            Ok(j) => j,
+            Err(_) => return Vec::new(),
+        },
+    };
+    let key = (loaded.id, loaded.version);
+    let Ok(best) =
+        tokio::task::spawn_blocking(move || best_objectives_of_state(&loaded, n_objectives)).await
+    else {
+        return Vec::new();
+    };
     if let Ok(mut c) = cache.lock() {
         // Small bound: an evicted entry is only parsed again.
         if c.len() >= 256 {
@@ -304,7 +326,11 @@ fn best_objectives(job: &Job, n_objectives: usize) -> Vec<f64> {
 }
 
 fn best_objectives_of_state(job: &Job, n_objectives: usize) -> Vec<f64> {
-    let Ok(optimiser) = serde_json::from_str::<apex_opt::Nsga2>(&job.state) else {
+    let Some(Ok(optimiser)) = job
+        .state
+        .as_deref()
+        .map(serde_json::from_str::<apex_opt::Nsga2>)
+    else {
         return Vec::new();
     };
     let feasible: Vec<&[f64]> = optimiser
@@ -326,7 +352,8 @@ fn best_objectives_of_state(job: &Job, n_objectives: usize) -> Vec<f64> {
         .collect()
 }
 
-pub fn job_view(job: &Job) -> Result<JobView, ApiError> {
+/// The API's view of a job; `best_objectives` from [`best_objectives`].
+pub fn job_view(job: &Job, best_objectives: Vec<f64>) -> Result<JobView, ApiError> {
     let budget = budget_of(job)?;
     let problem: ProblemRef = serde_json::from_value(job.problem_spec.clone())
         .map_err(|e| ApiError::internal(&format!("job {}: problem column: {e}", job.id)))?;
@@ -352,7 +379,7 @@ pub fn job_view(job: &Job) -> Result<JobView, ApiError> {
         budget_evaluations: budget.budget_evaluations,
         progress,
         hypervolume: job.hypervolume,
-        best_objectives: best_objectives(job, budget.objective_names.len()),
+        best_objectives,
         objective_names: budget.objective_names,
         failure: job.failure_reason.clone(),
         created_at_ms: job.created_at,

@@ -327,17 +327,33 @@ impl Store {
         candidates: &[NewCandidate],
         now: i64,
     ) -> Result<Job> {
-        dispatch!(self.create_job(team, job, candidates, now))
+        Ok(dispatch!(self.create_job(team, job, candidates, None, now))?.0)
+    }
+
+    /// [`Store::create_job`] for a job that starts at once (status running):
+    /// its first generation is leased to the `handout`'s waiting workers as
+    /// it is written. Answers the job and one lease (or `None`) per ask.
+    pub async fn create_started_job(
+        &self,
+        team: TeamId,
+        job: &NewJob,
+        candidates: &[NewCandidate],
+        handout: Handout<'_>,
+        now: i64,
+    ) -> Result<(Job, Vec<Option<Lease>>)> {
+        dispatch!(self.create_job(team, job, candidates, Some(handout), now))
     }
 
     /// One of the team's jobs; another team's job is [`StoreError::NotFound`].
+    /// (Without its optimiser state: `state` is `None`.)
     pub async fn get_job(&self, team: TeamId, id: JobId) -> Result<Job> {
-        dispatch!(self.get_job(Some(team), id))
+        dispatch!(self.get_job(Some(team), id, false))
     }
 
-    /// Any team's job: for the coordinator's own loop, not for user requests.
+    /// Any team's job with its optimiser state: for the coordinator's own
+    /// loop, not for user requests.
     pub async fn load_job(&self, id: JobId) -> Result<Job> {
-        dispatch!(self.get_job(None, id))
+        dispatch!(self.get_job(None, id, true))
     }
 
     /// The team's jobs with one of `statuses` (all if empty), newest first.
@@ -434,7 +450,22 @@ impl Store {
         advance: &Advance,
         now: i64,
     ) -> Result<AdvanceOutcome> {
-        dispatch!(self.advance_generation(job, advance, now))
+        Ok(dispatch!(self.advance_generation(job, advance, Handout::NONE, now))?.0)
+    }
+
+    /// [`Store::advance_generation`] that leases the new generation's
+    /// candidates to the `handout`'s waiting workers as it writes them (see
+    /// [`Handout`]): in candidate order, each ask up to its `max_n`, cached
+    /// candidates excepted. Answers one lease (or `None`) per ask; nothing is
+    /// handed out when the job completes.
+    pub async fn advance_generation_with(
+        &self,
+        job: JobId,
+        advance: &Advance,
+        handout: Handout<'_>,
+        now: i64,
+    ) -> Result<(AdvanceOutcome, Vec<Option<Lease>>)> {
+        dispatch!(self.advance_generation(job, advance, handout, now))
     }
 
     /// One candidate of a job (any generation: candidates are kept for the

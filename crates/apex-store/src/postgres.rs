@@ -24,7 +24,7 @@ pub(crate) struct PgStore {
 type Tx = Transaction<'static, Postgres>;
 
 const JOB_COLUMNS: &str = "id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-     seed, budget, status, state, generation, evaluations, cache_hits, hypervolume, version, \
+     seed, budget, status, generation, evaluations, cache_hits, hypervolume, version, \
      failure_reason, created_at, updated_at";
 
 const SUMMARY_COLUMNS: &str = "id, team_id, name, problem, status, generation, evaluations, \
@@ -53,7 +53,7 @@ struct JobRow {
     algorithm: String,
     seed: i64,
     budget: String,
-    state: String,
+    state: Option<String>,
 }
 
 impl<'r> FromRow<'r, PgRow> for SummaryRow {
@@ -359,13 +359,20 @@ impl PgStore {
 
     // ---- jobs ---------------------------------------------------------------
 
+    /// A new job, `queued` with no handout or else already `running`.
     pub(crate) async fn create_job(
         &self,
         team: TeamId,
         job: &NewJob,
         candidates: &[NewCandidate],
+        started: Option<Handout<'_>>,
         now: i64,
-    ) -> Result<Job> {
+    ) -> Result<(Job, Vec<Option<Lease>>)> {
+        let status = if started.is_some() {
+            JobStatus::Running
+        } else {
+            JobStatus::Queued
+        };
         let encoded = validate::job(job)?;
         let rows = validate::candidates(candidates, &encoded.problem_hash)?;
         let job_id = JobId::new_random();
@@ -373,7 +380,7 @@ impl PgStore {
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
              seed, budget, status, generation, created_at, updated_at) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', 0, $10, $10)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $11, 0, $10, $10)",
         )
         .bind(job_id.0)
         .bind(team.0)
@@ -385,6 +392,7 @@ impl PgStore {
         .bind(job.seed)
         .bind(&encoded.budget)
         .bind(now)
+        .bind(status.as_str())
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -401,18 +409,38 @@ impl PgStore {
             .bind(&job.state)
             .execute(&mut *tx)
             .await?;
-        insert_candidates(&mut tx, job_id, 0, &rows).await?;
-        let cached = resolve_from_cache(&mut tx, job_id, 0, now).await?;
+        let head = validate::GenerationHead {
+            job: job_id,
+            team,
+            problem: &job.problem,
+            problem_spec: &encoded.problem_spec,
+            generation: 0,
+        };
+        let (cached, leases) =
+            write_generation(&mut tx, &head, &rows, started.unwrap_or(Handout::NONE), now).await?;
         tx.commit().await?;
         let mut created = validate::created_job(job_id, team, job, encoded.problem_hash, now);
+        created.status = status;
         created.evaluations = cached;
         created.cache_hits = cached;
-        Ok(created)
+        Ok((created, leases))
     }
 
-    pub(crate) async fn get_job(&self, team: Option<TeamId>, job: JobId) -> Result<Job> {
+    /// A job; its optimiser state (megabytes for a large population) only
+    /// `with_state`.
+    pub(crate) async fn get_job(
+        &self,
+        team: Option<TeamId>,
+        job: JobId,
+        with_state: bool,
+    ) -> Result<Job> {
+        let state = if with_state {
+            "(SELECT state FROM job_states WHERE job_id = jobs.id)"
+        } else {
+            "NULL::text"
+        };
         let sql = format!(
-            "SELECT {JOB_COLUMNS} FROM jobs JOIN job_states ON job_id = id \
+            "SELECT {JOB_COLUMNS}, {state} AS state FROM jobs \
              WHERE id = $1 AND ($2::uuid IS NULL OR team_id = $2::uuid)"
         );
         let row: Option<JobRow> = sqlx::query_as(&sql)
@@ -615,19 +643,22 @@ impl PgStore {
         &self,
         job: JobId,
         advance: &Advance,
+        handout: Handout<'_>,
         now: i64,
-    ) -> Result<AdvanceOutcome> {
+    ) -> Result<(AdvanceOutcome, Vec<Option<Lease>>)> {
         let encoded = validate::advance(advance)?;
         let mut tx = self.begin().await?;
         // The row lock makes concurrent advances of one job take turns; the
         // second one then sees the first one's version and gives up.
-        let row: Option<(String, i64, i64, String)> = sqlx::query_as(
-            "SELECT status, version, generation, problem_hash FROM jobs WHERE id = $1 FOR UPDATE",
+        type Head = (String, i64, i64, String, Uuid, String, String);
+        let row: Option<Head> = sqlx::query_as(
+            "SELECT status, version, generation, problem_hash, team_id, problem, problem_spec \
+             FROM jobs WHERE id = $1 FOR UPDATE",
         )
         .bind(job.0)
         .fetch_optional(&mut *tx)
         .await?;
-        let (status, version, generation, problem_hash) =
+        let (status, version, generation, problem_hash, team, problem, problem_spec) =
             row.ok_or(StoreError::NotFound { what: "job" })?;
         if version != advance.expected_version || generation != advance.expected_generation {
             return Err(StoreError::Conflict {
@@ -699,19 +730,35 @@ impl PgStore {
         })?;
         let mut cached = 0;
         let mut complete = false;
+        let mut leases = vec![None; handout.asks.len()];
         if !encoded.complete {
             let rows = validate::candidates(encoded.candidates, &problem_hash)?;
-            insert_candidates(&mut tx, job, next_generation, &rows).await?;
-            cached = resolve_from_cache(&mut tx, job, next_generation, now).await?;
+            let head = validate::GenerationHead {
+                job,
+                team: TeamId(team),
+                problem: &problem,
+                problem_spec: &problem_spec,
+                generation: next_generation,
+            };
+            // A job paused meanwhile keeps its new generation pending.
+            let handout = if status == JobStatus::Running {
+                handout
+            } else {
+                Handout::NONE
+            };
+            let asked = leases.len();
+            (cached, leases) = write_generation(&mut tx, &head, &rows, handout, now).await?;
+            leases.resize(asked, None);
             complete = cached > 0 && generation_complete(&mut tx, job, next_generation).await?;
         }
         tx.commit().await?;
-        Ok(AdvanceOutcome {
+        let outcome = AdvanceOutcome {
             version: version + 1,
             generation: next_generation,
             cached: stored_u64(cached)?,
             generation_complete: complete,
-        })
+        };
+        Ok((outcome, leases))
     }
 
     pub(crate) async fn history(&self, team: TeamId, job: JobId) -> Result<Vec<GenerationRecord>> {
@@ -1384,71 +1431,119 @@ impl PgStore {
     }
 }
 
-async fn insert_candidates(
+/// Writes a generation's candidates in their final state, one statement:
+/// answered from the evaluation cache (done), handed out to one of the
+/// `handout`'s waiting workers (leased, with its lease rows written here
+/// too), or pending. Returns how many came from the cache, counted into the
+/// job, and one lease answer per ask.
+async fn write_generation(
     tx: &mut PgConnection,
-    job: JobId,
-    generation: i64,
+    head: &validate::GenerationHead<'_>,
     rows: &[validate::EncodedCandidate],
-) -> Result<()> {
+    handout: Handout<'_>,
+    now: i64,
+) -> Result<(i64, Vec<Option<Lease>>)> {
+    let keys: Vec<&[u8]> = rows.iter().map(|c| &c.cache_key[..]).collect();
+    // The cache's answers for these decision vectors.
+    let hits: Vec<(Vec<u8>, String)> = sqlx::query_as(
+        "SELECT cache_key, result FROM eval_cache WHERE cache_key = ANY($1::bytea[])",
+    )
+    .bind(&keys)
+    .fetch_all(&mut *tx)
+    .await?;
+    let hits: HashMap<Vec<u8>, String> = hits.into_iter().collect();
+    let cached: Vec<Option<String>> = rows
+        .iter()
+        .map(|c| hits.get(&c.cache_key[..]).cloned())
+        .collect();
+    // The waiting workers that still exist are seen now.
+    let mut known = vec![false; handout.asks.len()];
+    if !handout.asks.is_empty() {
+        let ids: Vec<Uuid> = handout.asks.iter().map(|a| a.worker.0).collect();
+        let seen: Vec<Uuid> = sqlx::query_scalar(
+            "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
+             WHERE id = ANY($2::uuid[]) RETURNING id",
+        )
+        .bind(now)
+        .bind(&ids)
+        .fetch_all(&mut *tx)
+        .await?;
+        let seen: BTreeSet<Uuid> = seen.into_iter().collect();
+        for (k, id) in known.iter_mut().zip(&ids) {
+            *k = seen.contains(id);
+        }
+    }
+    let plan = validate::plan_generation(head, cached, handout, &known, now);
+    if !plan.shares.is_empty() {
+        let ids: Vec<Uuid> = plan.shares.iter().map(|(_, l, _)| l.0).collect();
+        let workers: Vec<Uuid> = plan
+            .shares
+            .iter()
+            .map(|(ask, _, _)| handout.asks[*ask].worker.0)
+            .collect();
+        let sizes: Vec<i64> = plan
+            .shares
+            .iter()
+            .map(|(_, _, share)| i64::try_from(share.len()).unwrap_or(i64::MAX))
+            .collect();
+        sqlx::query(
+            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+             SELECT id, worker_id, 'active', items, $4, $5 \
+             FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)",
+        )
+        .bind(&ids)
+        .bind(&workers)
+        .bind(&sizes)
+        .bind(now)
+        .bind(plan.expires_at)
+        .execute(&mut *tx)
+        .await?;
+    }
     let ids: Vec<i64> = rows.iter().map(|c| c.id).collect();
     let xs: Vec<&str> = rows.iter().map(|c| c.x.as_str()).collect();
-    let keys: Vec<&[u8]> = rows.iter().map(|c| &c.cache_key[..]).collect();
+    let statuses: Vec<&str> = (0..rows.len()).map(|r| plan.status(r)).collect();
+    let leases: Vec<Option<Uuid>> = plan.lease_of_row.iter().map(|l| l.map(|l| l.0)).collect();
+    let results: Vec<Option<&str>> = plan.cached.iter().map(|c| c.as_deref()).collect();
     sqlx::query(
-        "INSERT INTO candidates (job_id, candidate_id, generation, x, cache_key, status) \
-         SELECT $1, u.id, $2, u.x, u.k, 'pending' \
-         FROM UNNEST($3::int8[], $4::text[], $5::bytea[]) AS u(id, x, k)",
+        "INSERT INTO candidates (job_id, candidate_id, generation, x, cache_key, status, \
+                                 lease_id, result, done_at) \
+         SELECT $1, u.id, $2, u.x, u.k, u.s, u.l, u.r, CASE WHEN u.s = 'done' THEN $3 END \
+         FROM UNNEST($4::int8[], $5::text[], $6::bytea[], $7::text[], $8::uuid[], $9::text[]) \
+              AS u(id, x, k, s, l, r)",
     )
-    .bind(job.0)
-    .bind(generation)
+    .bind(head.job.0)
+    .bind(head.generation)
+    .bind(now)
     .bind(&ids)
     .bind(&xs)
     .bind(&keys)
+    .bind(&statuses)
+    .bind(&leases)
+    .bind(&results)
     .execute(&mut *tx)
     .await
     .map_err(|e| {
         map_constraint(
             e,
             || StoreError::Conflict {
-                what: format!("a candidate id is already used in job {job}"),
+                what: format!("a candidate id is already used in job {}", head.job),
             },
             || StoreError::NotFound { what: "job" },
         )
     })?;
-    Ok(())
-}
-
-/// Marks pending candidates of a generation done from the cache; returns how many.
-async fn resolve_from_cache(
-    tx: &mut PgConnection,
-    job: JobId,
-    generation: i64,
-    now: i64,
-) -> Result<i64> {
-    let hits = sqlx::query(
-        "UPDATE candidates c SET status = 'done', result = e.result, done_at = $1 \
-         FROM eval_cache e \
-         WHERE c.job_id = $2 AND c.generation = $3 AND c.status = 'pending' \
-           AND e.cache_key = c.cache_key",
-    )
-    .persistent(false)
-    .bind(now)
-    .bind(job.0)
-    .bind(generation)
-    .execute(&mut *tx)
-    .await?
-    .rows_affected();
-    let hits = i64::try_from(hits).unwrap_or(i64::MAX);
+    let hits = plan.cached_count();
     if hits > 0 {
         sqlx::query(
             "UPDATE jobs SET evaluations = evaluations + $1, cache_hits = cache_hits + $1 \
              WHERE id = $2",
         )
         .bind(hits)
-        .bind(job.0)
+        .bind(head.job.0)
         .execute(&mut *tx)
         .await?;
     }
-    Ok(hits)
+    let answers = validate::handed_out(head, &plan, rows, handout.asks)?;
+    Ok((hits, answers))
 }
 
 async fn generation_complete(tx: &mut PgConnection, job: JobId, generation: i64) -> Result<bool> {

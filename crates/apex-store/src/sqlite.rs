@@ -35,7 +35,7 @@ fn id<T: From<Uuid>>(column: &str, text: &str) -> Result<T> {
 }
 
 const JOB_COLUMNS: &str = "id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-     seed, budget, status, state, generation, evaluations, cache_hits, hypervolume, version, \
+     seed, budget, status, generation, evaluations, cache_hits, hypervolume, version, \
      failure_reason, created_at, updated_at";
 
 const SUMMARY_COLUMNS: &str = "id, team_id, name, problem, status, generation, evaluations, \
@@ -48,7 +48,7 @@ struct JobRow {
     algorithm: String,
     seed: i64,
     budget: String,
-    state: String,
+    state: Option<String>,
 }
 
 struct SummaryRow {
@@ -399,13 +399,20 @@ impl SqliteStore {
 
     // ---- jobs ---------------------------------------------------------------
 
+    /// A new job, `queued` with no handout or else already `running`.
     pub(crate) async fn create_job(
         &self,
         team: TeamId,
         job: &NewJob,
         candidates: &[NewCandidate],
+        started: Option<Handout<'_>>,
         now: i64,
-    ) -> Result<Job> {
+    ) -> Result<(Job, Vec<Option<Lease>>)> {
+        let status = if started.is_some() {
+            JobStatus::Running
+        } else {
+            JobStatus::Queued
+        };
         let encoded = validate::job(job)?;
         let rows = validate::candidates(candidates, &encoded.problem_hash)?;
         let job_id = JobId::new_random();
@@ -413,7 +420,7 @@ impl SqliteStore {
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
              seed, budget, status, generation, created_at, updated_at) \
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, 'queued', 0, ?10, ?10)",
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?11, 0, ?10, ?10)",
         )
         .bind(job_id.to_string())
         .bind(team.to_string())
@@ -425,6 +432,7 @@ impl SqliteStore {
         .bind(job.seed)
         .bind(&encoded.budget)
         .bind(now)
+        .bind(status.as_str())
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -441,18 +449,38 @@ impl SqliteStore {
             .bind(&job.state)
             .execute(&mut *tx)
             .await?;
-        insert_candidates(&mut tx, job_id, 0, &rows).await?;
-        let cached = resolve_from_cache(&mut tx, job_id, 0, now).await?;
+        let head = validate::GenerationHead {
+            job: job_id,
+            team,
+            problem: &job.problem,
+            problem_spec: &encoded.problem_spec,
+            generation: 0,
+        };
+        let (cached, leases) =
+            write_generation(&mut tx, &head, &rows, started.unwrap_or(Handout::NONE), now).await?;
         tx.commit().await?;
         let mut created = validate::created_job(job_id, team, job, encoded.problem_hash, now);
+        created.status = status;
         created.evaluations = cached;
         created.cache_hits = cached;
-        Ok(created)
+        Ok((created, leases))
     }
 
-    pub(crate) async fn get_job(&self, team: Option<TeamId>, job: JobId) -> Result<Job> {
+    /// A job; its optimiser state (megabytes for a large population) only
+    /// `with_state`.
+    pub(crate) async fn get_job(
+        &self,
+        team: Option<TeamId>,
+        job: JobId,
+        with_state: bool,
+    ) -> Result<Job> {
+        let state = if with_state {
+            "(SELECT state FROM job_states WHERE job_id = jobs.id)"
+        } else {
+            "NULL"
+        };
         let sql = format!(
-            "SELECT {JOB_COLUMNS} FROM jobs JOIN job_states ON job_id = id \
+            "SELECT {JOB_COLUMNS}, {state} AS state FROM jobs \
              WHERE id = ?1 AND (?2 IS NULL OR team_id = ?2)"
         );
         let row: Option<JobRow> = sqlx::query_as(&sql)
@@ -655,17 +683,20 @@ impl SqliteStore {
         &self,
         job: JobId,
         advance: &Advance,
+        handout: Handout<'_>,
         now: i64,
-    ) -> Result<AdvanceOutcome> {
+    ) -> Result<(AdvanceOutcome, Vec<Option<Lease>>)> {
         let encoded = validate::advance(advance)?;
         let mut tx = self.begin().await?;
-        let row: Option<(String, i64, i64, String)> = sqlx::query_as(
-            "SELECT status, version, generation, problem_hash FROM jobs WHERE id = ?1",
+        type Head = (String, i64, i64, String, String, String, String);
+        let row: Option<Head> = sqlx::query_as(
+            "SELECT status, version, generation, problem_hash, team_id, problem, problem_spec \
+             FROM jobs WHERE id = ?1",
         )
         .bind(job.to_string())
         .fetch_optional(&mut *tx)
         .await?;
-        let (status, version, generation, problem_hash) =
+        let (status, version, generation, problem_hash, team, problem, problem_spec) =
             row.ok_or(StoreError::NotFound { what: "job" })?;
         if version != advance.expected_version || generation != advance.expected_generation {
             return Err(stale(
@@ -737,19 +768,35 @@ impl SqliteStore {
         })?;
         let mut cached = 0;
         let mut complete = false;
+        let mut leases = vec![None; handout.asks.len()];
         if !encoded.complete {
             let rows = validate::candidates(encoded.candidates, &problem_hash)?;
-            insert_candidates(&mut tx, job, next_generation, &rows).await?;
-            cached = resolve_from_cache(&mut tx, job, next_generation, now).await?;
+            let head = validate::GenerationHead {
+                job,
+                team: id("jobs.team_id", &team)?,
+                problem: &problem,
+                problem_spec: &problem_spec,
+                generation: next_generation,
+            };
+            // A job paused meanwhile keeps its new generation pending.
+            let handout = if status == JobStatus::Running {
+                handout
+            } else {
+                Handout::NONE
+            };
+            let asked = leases.len();
+            (cached, leases) = write_generation(&mut tx, &head, &rows, handout, now).await?;
+            leases.resize(asked, None);
             complete = cached > 0 && generation_complete(&mut tx, job, next_generation).await?;
         }
         tx.commit().await?;
-        Ok(AdvanceOutcome {
+        let outcome = AdvanceOutcome {
             version: version + 1,
             generation: next_generation,
             cached: stored_u64(cached)?,
             generation_complete: complete,
-        })
+        };
+        Ok((outcome, leases))
     }
 
     pub(crate) async fn history(&self, team: TeamId, job: JobId) -> Result<Vec<GenerationRecord>> {
@@ -1519,27 +1566,99 @@ async fn report_batch_in(
     Ok(answers)
 }
 
-async fn insert_candidates(
+/// Writes a generation's candidates in their final state, one statement:
+/// answered from the evaluation cache (done), handed out to one of the
+/// `handout`'s waiting workers (leased, with its lease rows written here
+/// too), or pending. Returns how many came from the cache, counted into the
+/// job, and one lease answer per ask.
+async fn write_generation(
     tx: &mut Tx,
-    job: JobId,
-    generation: i64,
+    head: &validate::GenerationHead<'_>,
     rows: &[validate::EncodedCandidate],
-) -> Result<()> {
-    // One statement for the whole generation.
+    handout: Handout<'_>,
+    now: i64,
+) -> Result<(i64, Vec<Option<Lease>>)> {
+    // The cache's answers for these decision vectors.
+    let keys: Vec<String> = rows.iter().map(|c| hex(&c.cache_key)).collect();
+    let hits: Vec<(Vec<u8>, String)> = sqlx::query_as(
+        "SELECT cache_key, result FROM eval_cache \
+         WHERE cache_key IN (SELECT unhex(value) FROM json_each(?1))",
+    )
+    .bind(serde_json::to_string(&keys).unwrap_or_else(|_| "[]".into()))
+    .fetch_all(&mut **tx)
+    .await?;
+    let hits: HashMap<Vec<u8>, String> = hits.into_iter().collect();
+    let cached: Vec<Option<String>> = rows
+        .iter()
+        .map(|c| hits.get(&c.cache_key[..]).cloned())
+        .collect();
+    // The waiting workers that still exist are seen now.
+    let mut known = vec![false; handout.asks.len()];
+    if !handout.asks.is_empty() {
+        let ids: Vec<String> = handout.asks.iter().map(|a| a.worker.to_string()).collect();
+        let seen: Vec<String> = sqlx::query_scalar(
+            "UPDATE workers SET last_seen_at = max(last_seen_at, ?1) \
+             WHERE id IN (SELECT value FROM json_each(?2)) RETURNING id",
+        )
+        .bind(now)
+        .bind(serde_json::to_string(&ids).unwrap_or_else(|_| "[]".into()))
+        .fetch_all(&mut **tx)
+        .await?;
+        let seen: BTreeSet<String> = seen.into_iter().collect();
+        for (k, id) in known.iter_mut().zip(&ids) {
+            *k = seen.contains(id);
+        }
+    }
+    let plan = validate::plan_generation(head, cached, handout, &known, now);
+    if !plan.shares.is_empty() {
+        let leases: Vec<(String, String, usize)> = plan
+            .shares
+            .iter()
+            .map(|(ask, lease, share)| {
+                (
+                    lease.to_string(),
+                    handout.asks[*ask].worker.to_string(),
+                    share.len(),
+                )
+            })
+            .collect();
+        sqlx::query(
+            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+             SELECT value ->> 0, value ->> 1, 'active', value ->> 2, ?2, ?3 FROM json_each(?1)",
+        )
+        .bind(serde_json::to_string(&leases).unwrap_or_else(|_| "[]".into()))
+        .bind(now)
+        .bind(plan.expires_at)
+        .execute(&mut **tx)
+        .await?;
+    }
     let payload = serde_json::to_string(
         &rows
             .iter()
-            .map(|c| (c.id, c.x.as_str(), hex(&c.cache_key)))
+            .enumerate()
+            .map(|(r, c)| {
+                (
+                    c.id,
+                    c.x.as_str(),
+                    &keys[r],
+                    plan.status(r),
+                    plan.lease_of_row[r].map(|l| l.to_string()),
+                    plan.cached[r].as_deref(),
+                )
+            })
             .collect::<Vec<_>>(),
     )
     .unwrap_or_else(|_| "[]".into());
     sqlx::query(
-        "INSERT INTO candidates (job_id, candidate_id, generation, x, cache_key, status) \
-         SELECT ?1, value ->> 0, ?2, value ->> 1, unhex(value ->> 2), 'pending' \
-         FROM json_each(?3)",
+        "INSERT INTO candidates (job_id, candidate_id, generation, x, cache_key, status, \
+                                 lease_id, result, done_at) \
+         SELECT ?1, value ->> 0, ?2, value ->> 1, unhex(value ->> 2), value ->> 3, \
+                value ->> 4, value ->> 5, CASE WHEN value ->> 3 = 'done' THEN ?3 END \
+         FROM json_each(?4)",
     )
-    .bind(job.to_string())
-    .bind(generation)
+    .bind(head.job.to_string())
+    .bind(head.generation)
+    .bind(now)
     .bind(&payload)
     .execute(&mut **tx)
     .await
@@ -1547,40 +1666,24 @@ async fn insert_candidates(
         map_constraint(
             e,
             || StoreError::Conflict {
-                what: format!("a candidate id is already used in job {job}"),
+                what: format!("a candidate id is already used in job {}", head.job),
             },
             || StoreError::NotFound { what: "job" },
         )
     })?;
-    Ok(())
-}
-
-/// Marks pending candidates of a generation done from the cache; returns how many.
-async fn resolve_from_cache(tx: &mut Tx, job: JobId, generation: i64, now: i64) -> Result<i64> {
-    let hits = sqlx::query(
-        "UPDATE candidates SET status = 'done', result = e.result, done_at = ?1 \
-         FROM eval_cache AS e \
-         WHERE candidates.job_id = ?2 AND candidates.generation = ?3 \
-           AND candidates.status = 'pending' AND e.cache_key = candidates.cache_key",
-    )
-    .bind(now)
-    .bind(job.to_string())
-    .bind(generation)
-    .execute(&mut **tx)
-    .await?
-    .rows_affected();
-    let hits = i64::try_from(hits).unwrap_or(i64::MAX);
+    let hits = plan.cached_count();
     if hits > 0 {
         sqlx::query(
             "UPDATE jobs SET evaluations = evaluations + ?1, cache_hits = cache_hits + ?1 \
              WHERE id = ?2",
         )
         .bind(hits)
-        .bind(job.to_string())
+        .bind(head.job.to_string())
         .execute(&mut **tx)
         .await?;
     }
-    Ok(hits)
+    let answers = validate::handed_out(head, &plan, rows, handout.asks)?;
+    Ok((hits, answers))
 }
 
 async fn generation_complete(tx: &mut Tx, job: JobId, generation: i64) -> Result<bool> {

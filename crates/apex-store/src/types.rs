@@ -279,8 +279,11 @@ pub struct Job {
     pub seed: i64,
     pub budget: Value,
     pub status: JobStatus,
-    /// The optimiser's state as last written by `create_job` / `advance_generation`.
-    pub state: String,
+    /// The optimiser's state as last written by `create_job` /
+    /// `advance_generation`; read only by [`crate::Store::load_job`] (it is
+    /// megabytes for a large population, and a job view polled by a
+    /// dashboard must not read it each time), `None` otherwise.
+    pub state: Option<String>,
     /// The generation being evaluated (or, once completed, the last one evaluated).
     pub generation: i64,
     /// Candidates done, by a worker's report, the cache, or `mark_done`.
@@ -371,6 +374,33 @@ pub struct LeaseAsk {
     pub max_n: usize,
     /// Problem names the worker can evaluate.
     pub problems: Vec<String>,
+}
+
+/// Workers waiting for work at the moment a generation is written: its
+/// candidates are leased to them in the same transaction that inserts them
+/// ([`crate::Store::advance_generation_with`],
+/// [`crate::Store::create_started_job`]).
+///
+/// Why: when a generation appears, every long-polling worker wakes at once.
+/// Leasing afterwards writes every candidate row a second time (status and
+/// lease) and reads it back, which for a 10 000-candidate generation was
+/// most of the time the herd waited. Written leased from the start, the
+/// candidates cost the herd nothing more than the lease rows.
+#[derive(Clone, Copy, Debug)]
+pub struct Handout<'a> {
+    /// In the order they are served; an ask whose team scope or problems do
+    /// not fit the job, or whose worker is unknown, gets nothing.
+    pub asks: &'a [LeaseAsk],
+    /// Length of the leases handed out.
+    pub lease_ms: i64,
+}
+
+impl Handout<'_> {
+    /// Nobody waiting.
+    pub const NONE: Handout<'static> = Handout {
+        asks: &[],
+        lease_ms: 0,
+    };
 }
 
 /// A batch of candidates held by one worker until `expires_at`.

@@ -139,7 +139,7 @@ pub(crate) fn created_job(id: JobId, team: TeamId, job: &NewJob, hash: String, n
         seed: job.seed,
         budget: job.budget.clone(),
         status: JobStatus::Queued,
-        state: job.state.clone(),
+        state: None,
         generation: 0,
         evaluations: 0,
         cache_hits: 0,
@@ -354,6 +354,123 @@ pub(crate) fn share_out<P>(asks: &[(usize, usize)], picks: Vec<P>) -> Vec<(usize
         shares.push((index, share));
     }
     shares
+}
+
+/// How a new generation's candidates are written: per row its cached result
+/// (answered at once) or the lease it is handed out under, else pending.
+pub(crate) struct GenerationPlan {
+    pub cached: Vec<Option<String>>,
+    pub lease_of_row: Vec<Option<LeaseId>>,
+    /// (ask index, lease, row indexes), in ask order.
+    pub shares: Vec<(usize, LeaseId, Vec<usize>)>,
+    pub expires_at: i64,
+}
+
+impl GenerationPlan {
+    pub fn cached_count(&self) -> i64 {
+        i64::try_from(self.cached.iter().filter(|c| c.is_some()).count()).unwrap_or(i64::MAX)
+    }
+
+    /// The row's status as stored.
+    pub fn status(&self, row: usize) -> &'static str {
+        if self.cached[row].is_some() {
+            "done"
+        } else if self.lease_of_row[row].is_some() {
+            "leased"
+        } else {
+            "pending"
+        }
+    }
+}
+
+/// The job a generation is written for, as a lease item names it.
+pub(crate) struct GenerationHead<'a> {
+    pub job: JobId,
+    pub team: TeamId,
+    pub problem: &'a str,
+    pub problem_spec: &'a str,
+    pub generation: i64,
+}
+
+/// Plans a generation write: rows with a cached result are done; the others
+/// go, in candidate order, to the `handout`'s asks that fit the job (known
+/// worker, team scope, problem), each up to its `max_n`. An ask that could
+/// not be a lease request (bad `max_n` or `lease_ms`) gets nothing rather
+/// than failing the write.
+pub(crate) fn plan_generation(
+    head: &GenerationHead<'_>,
+    cached: Vec<Option<String>>,
+    handout: Handout<'_>,
+    known: &[bool],
+    now: i64,
+) -> GenerationPlan {
+    let mut plan = GenerationPlan {
+        lease_of_row: vec![None; cached.len()],
+        cached,
+        shares: Vec::new(),
+        expires_at: now.saturating_add(handout.lease_ms),
+    };
+    if lease_ms_in_range(handout.lease_ms).is_err() {
+        return plan;
+    }
+    let eligible: Vec<(usize, usize)> = handout
+        .asks
+        .iter()
+        .enumerate()
+        .filter(|&(i, a)| {
+            known.get(i).copied().unwrap_or(false)
+                && a.max_n > 0
+                && lease_request(a.max_n, handout.lease_ms).is_ok()
+                && a.team.is_none_or(|t| t == head.team)
+                && a.problems.iter().any(|p| p == head.problem)
+        })
+        .map(|(i, a)| (i, a.max_n))
+        .collect();
+    let open: Vec<usize> = (0..plan.cached.len())
+        .filter(|&r| plan.cached[r].is_none())
+        .collect();
+    for (ask, rows) in share_out(&eligible, open) {
+        let lease = LeaseId::new_random();
+        for &r in &rows {
+            plan.lease_of_row[r] = Some(lease);
+        }
+        plan.shares.push((ask, lease, rows));
+    }
+    plan
+}
+
+/// The leases a planned generation write handed out, one answer per ask.
+pub(crate) fn handed_out(
+    head: &GenerationHead<'_>,
+    plan: &GenerationPlan,
+    rows: &[EncodedCandidate],
+    asks: &[crate::LeaseAsk],
+) -> Result<Vec<Option<crate::Lease>>> {
+    let mut answers: Vec<Option<crate::Lease>> = vec![None; asks.len()];
+    if plan.shares.is_empty() {
+        return Ok(answers);
+    }
+    let spec = parse_json("problem_spec", head.problem_spec)?;
+    for (ask, lease, share) in &plan.shares {
+        let mut items = Vec::with_capacity(share.len());
+        for &r in share {
+            items.push(LeasedCandidate {
+                job_id: head.job,
+                candidate_id: stored_u64(rows[r].id)?,
+                generation: head.generation,
+                problem: head.problem.to_owned(),
+                problem_spec: spec.clone(),
+                x_json: rows[r].x.clone(),
+            });
+        }
+        answers[*ask] = Some(crate::Lease {
+            id: *lease,
+            worker_id: asks[*ask].worker,
+            expires_at: plan.expires_at,
+            items,
+        });
+    }
+    Ok(answers)
 }
 
 /// Asks that may be served by the same pick (same team scope, same

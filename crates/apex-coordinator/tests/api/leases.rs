@@ -248,3 +248,118 @@ both_engines!(
     team_workers_postgres,
     workers_serve_their_own_team
 );
+
+/// Parked long-polls are served by the write of each generation: the
+/// submission leases generation 0 to them, the driver's advance generation 1,
+/// each worker one batch, no candidate twice.
+async fn parked_long_polls_get_each_generation_as_it_is_written(db: &TestDb) {
+    const WORKERS: usize = 5;
+    const BATCH: u32 = 4;
+    let app = spawn_app(test_config(db)).await;
+    let app = std::sync::Arc::new(app);
+    let worker_token = app.token("admin", Role::Worker).await;
+    let submitter = app.token("admin", Role::Submitter).await;
+    let mut workers = Vec::new();
+    for i in 0..WORKERS {
+        workers.push(app.register(&worker_token, &format!("parked-{i}")).await);
+    }
+    let handed_out = || async {
+        let text = app
+            .client
+            .get(format!("{}/metrics", app.address))
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("metrics text");
+        text.lines()
+            .find_map(|l| l.strip_prefix("apex_leases_handed_out_total "))
+            .and_then(|v| v.trim().parse::<u64>().ok())
+            .expect("apex_leases_handed_out_total")
+    };
+    let park_all = || {
+        workers
+            .iter()
+            .map(|&w| {
+                let app = app.clone();
+                let token = worker_token.clone();
+                tokio::spawn(async move { app.lease(&token, w, BATCH, 20_000).await })
+            })
+            .collect::<Vec<_>>()
+    };
+    let collect = |polls: Vec<tokio::task::JoinHandle<Option<apex_proto::LeaseGrant>>>| async {
+        let mut grants = Vec::new();
+        for p in polls {
+            let grant = tokio::time::timeout(Duration::from_secs(15), p)
+                .await
+                .expect("answered well before the wait ran out")
+                .expect("joined")
+                .expect("a grant, not 204");
+            grants.push(grant);
+        }
+        grants
+    };
+    let check = |grants: &[apex_proto::LeaseGrant], generation: u64| {
+        let mut ids: Vec<u64> = grants
+            .iter()
+            .flat_map(|g| g.items.iter().map(|i| i.candidate_id))
+            .collect();
+        assert!(grants.iter().all(|g| g.items.len() == BATCH as usize));
+        assert!(grants
+            .iter()
+            .flat_map(|g| &g.items)
+            .all(|i| i.generation == generation));
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), WORKERS * BATCH as usize, "no candidate twice");
+    };
+
+    let polls = park_all();
+    // Let every poll find the queue empty and park.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let job = app
+        .submit(
+            &submitter,
+            &json!({"name": "herd", "problem": {"name": "zdt1"},
+                    "algorithm": {"population": WORKERS * BATCH as usize, "generations": 2, "seed": 3}}),
+        )
+        .await;
+    assert_eq!(job.status, apex_proto::JobStatus::Running);
+    let grants = collect(polls).await;
+    check(&grants, 0);
+    assert_eq!(
+        handed_out().await,
+        WORKERS as u64,
+        "served by the submission"
+    );
+
+    // Park again, then report: the last report completes generation 0 and
+    // the advance hands generation 1 to the parked polls.
+    let polls = park_all();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for (grant, &w) in grants.iter().zip(&workers) {
+        let r = app
+            .report_raw(&worker_token, w, grant.lease_id, evaluate(grant))
+            .await;
+        assert!(r.status().is_success(), "report: {}", r.status());
+    }
+    let grants = collect(polls).await;
+    check(&grants, 1);
+    assert_eq!(
+        handed_out().await,
+        2 * WORKERS as u64,
+        "served by the advance"
+    );
+    let job = app.job(&submitter, job.id).await;
+    assert_eq!(job.generation, 1);
+    match std::sync::Arc::try_unwrap(app) {
+        Ok(app) => app.stop().await,
+        Err(_) => panic!("the app is still shared"),
+    }
+}
+both_engines!(
+    parked_sqlite,
+    parked_postgres,
+    parked_long_polls_get_each_generation_as_it_is_written
+);

@@ -17,9 +17,10 @@ async fn create_job_writes_job_and_first_generation() {
 
         let read = s.get_job(team, job.id).await.unwrap();
         assert_eq!(read, job, "what create_job returns is what is stored");
+        assert_eq!(read.state, None, "a job view does not read the state");
         assert_eq!(
-            read.state,
-            new_job("x").state,
+            s.load_job(job.id).await.unwrap().state.as_deref(),
+            Some(new_job("x").state.as_str()),
             "state round-trips byte for byte"
         );
         assert_eq!(

@@ -7,6 +7,7 @@
 //! PostgreSQL half is skipped with a notice, unless `CI=true`: then it fails.
 
 mod advance;
+mod handout;
 mod jobs;
 mod leases;
 mod misc;

@@ -1,0 +1,218 @@
+//! Lease requests parked until work appears, and served by the write that
+//! creates it.
+//!
+//! A long-polling lease request that found nothing waits here with its ask.
+//! When this coordinator writes a generation — a submitted job's first one
+//! ([`apex_store::Store::create_started_job`]) or the next one of an advance
+//! ([`apex_store::Store::advance_generation_with`]) — it takes the asks that
+//! fit the job from the room and the store leases the new candidates to them
+//! in the same transaction that inserts them. Every parked worker then gets
+//! its grant the moment the generation commits, instead of a thousand
+//! workers waking and asking the store for the same rows again: a second
+//! write and read of every candidate, which was most of a herd's wait.
+//!
+//! The rules that keep a worker from ever holding two grants for one request
+//! (see the lease handler in `routes.rs`):
+//!
+//! * a request enters the room only after its own look at the store found
+//!   nothing, and looks again only after it has [`WaitingRoom::leave`]n;
+//! * `leave` answers `false` when a write has taken the ask already: the
+//!   request then waits for that write's answer (a lease, or nothing when the
+//!   write failed or the generation ran out), which always comes, because
+//!   [`Taken`] answers every ask it holds or drops their senders.
+//!
+//! The `Notify` the driver pokes stays the safety net for work that does not
+//! come from a generation write here: leases expiring, jobs resumed, another
+//! coordinator's generations.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use apex_store::{Lease, LeaseAsk, TeamId};
+use tokio::sync::oneshot;
+
+/// Where a waiting request is found again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Ticket(u64);
+
+struct Waiter {
+    ask: LeaseAsk,
+    reply: oneshot::Sender<Option<Lease>>,
+}
+
+#[derive(Default)]
+struct Room {
+    next: u64,
+    /// By ticket, so in arrival order.
+    waiting: BTreeMap<Ticket, Waiter>,
+}
+
+/// Cheap to clone: one room per coordinator process.
+#[derive(Clone, Default)]
+pub struct WaitingRoom {
+    inner: Arc<Mutex<Room>>,
+    /// Leases handed out so far (`apex_leases_handed_out_total`).
+    handed_out: Arc<AtomicU64>,
+}
+
+impl WaitingRoom {
+    /// Parks `ask`; the receiver gets a lease if a generation write hands one
+    /// out to it, `None` if the write took it but had nothing for it.
+    pub fn wait(&self, ask: LeaseAsk) -> (Ticket, oneshot::Receiver<Option<Lease>>) {
+        let (reply, answer) = oneshot::channel();
+        let mut room = self.lock();
+        let ticket = Ticket(room.next);
+        room.next += 1;
+        room.waiting.insert(ticket, Waiter { ask, reply });
+        (ticket, answer)
+    }
+
+    /// Takes the ticket out again. `false`: a write holds it already, and
+    /// its answer is on the way.
+    pub fn leave(&self, ticket: Ticket) -> bool {
+        self.lock().waiting.remove(&ticket).is_some()
+    }
+
+    /// How many requests are parked.
+    pub fn len(&self) -> usize {
+        self.lock().waiting.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Leases handed to parked requests since the start.
+    pub fn handed_out(&self) -> u64 {
+        self.handed_out.load(Ordering::Relaxed)
+    }
+
+    /// Takes, oldest first, the parked asks that a job of `team` and
+    /// `problem` can serve, until they ask for `candidates` in all. Asks whose
+    /// request has gone away are dropped on the way.
+    pub fn take_for(&self, team: TeamId, problem: &str, candidates: usize) -> Taken {
+        let mut room = self.lock();
+        room.waiting.retain(|_, w| !w.reply.is_closed());
+        let mut wanted = 0usize;
+        let mut tickets = Vec::new();
+        for (ticket, w) in &room.waiting {
+            if wanted >= candidates {
+                break;
+            }
+            if w.ask.team.is_none_or(|t| t == team) && w.ask.problems.iter().any(|p| p == problem) {
+                wanted = wanted.saturating_add(w.ask.max_n);
+                tickets.push(*ticket);
+            }
+        }
+        let mut taken = Taken {
+            counter: Some(self.handed_out.clone()),
+            ..Taken::default()
+        };
+        for ticket in tickets {
+            if let Some(w) = room.waiting.remove(&ticket) {
+                taken.asks.push(w.ask);
+                taken.replies.push(w.reply);
+            }
+        }
+        taken
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Room> {
+        // A panic while holding the lock leaves the map consistent (every
+        // change is one insert or remove), so a poisoned lock is still usable.
+        self.inner
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// Asks taken from the room for one generation write. Dropping it unanswered
+/// (the write failed) tells each request "nothing", and it looks again.
+#[derive(Default)]
+pub struct Taken {
+    asks: Vec<LeaseAsk>,
+    replies: Vec<oneshot::Sender<Option<Lease>>>,
+    counter: Option<Arc<AtomicU64>>,
+}
+
+impl Taken {
+    pub fn asks(&self) -> &[LeaseAsk] {
+        &self.asks
+    }
+
+    /// Hands each request its answer (`leases` in ask order, as the store
+    /// returns them).
+    pub fn answer(self, leases: Vec<Option<Lease>>) {
+        let mut leases = leases.into_iter();
+        let mut handed = 0;
+        for reply in self.replies {
+            let lease = leases.next().flatten();
+            handed += u64::from(lease.is_some());
+            // The request may have gone in the meantime; its lease then
+            // expires like any other unreported one.
+            let _ = reply.send(lease);
+        }
+        if let Some(counter) = self.counter {
+            counter.fetch_add(handed, Ordering::Relaxed);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use apex_store::WorkerId;
+
+    fn ask(team: Option<TeamId>, max_n: usize, problem: &str) -> LeaseAsk {
+        LeaseAsk {
+            worker: WorkerId::new_random(),
+            team,
+            max_n,
+            problems: vec![problem.to_owned()],
+        }
+    }
+
+    #[test]
+    fn takes_fitting_asks_oldest_first_up_to_the_generation() {
+        let room = WaitingRoom::default();
+        let team = TeamId::new_random();
+        let other = TeamId::new_random();
+        let (a, _ra) = room.wait(ask(None, 4, "zdt1"));
+        let (_b, _rb) = room.wait(ask(Some(other), 4, "zdt1"));
+        let (_c, _rc) = room.wait(ask(None, 4, "corner"));
+        let (d, _rd) = room.wait(ask(Some(team), 4, "zdt1"));
+        let (e, _re) = room.wait(ask(None, 4, "zdt1"));
+        let (f, rf) = room.wait(ask(None, 4, "zdt1"));
+        drop(rf);
+        let taken = room.take_for(team, "zdt1", 6);
+        assert_eq!(taken.asks().len(), 2, "4 + 4 cover 6 candidates");
+        assert!(!room.leave(a) && !room.leave(d), "taken");
+        assert!(room.leave(e), "still waiting");
+        assert!(!room.leave(f), "gone: its request went away");
+        assert_eq!(room.len(), 2);
+    }
+
+    #[tokio::test]
+    async fn answers_reach_the_requests_and_a_dropped_take_says_nothing() {
+        let room = WaitingRoom::default();
+        let team = TeamId::new_random();
+        let (_, first) = room.wait(ask(None, 1, "zdt1"));
+        let (_, second) = room.wait(ask(None, 1, "zdt1"));
+        let taken = room.take_for(team, "zdt1", 10);
+        let lease = Lease {
+            id: apex_store::LeaseId::new_random(),
+            worker_id: taken.asks()[0].worker,
+            expires_at: 1,
+            items: Vec::new(),
+        };
+        taken.answer(vec![Some(lease.clone())]);
+        assert_eq!(room.handed_out(), 1);
+        assert_eq!(first.await.unwrap(), Some(lease));
+        assert_eq!(second.await.unwrap(), None, "more asks than leases");
+
+        let (_, third) = room.wait(ask(None, 1, "zdt1"));
+        drop(room.take_for(team, "zdt1", 10));
+        assert!(third.await.is_err(), "the write failed: look again");
+    }
+}
