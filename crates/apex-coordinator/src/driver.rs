@@ -36,37 +36,43 @@ use crate::submission::{budget_of, build_problem, candidates_of, BuiltProblem};
 use crate::waiting::WaitingRoom;
 
 /// Built problems by job, shared by the driver and the request handlers
-/// (building the corner runs its baseline simulation).
+/// (building the corner runs its baseline simulation). Single-flight: the
+/// reports of a herd that all find the cache cold wait for one build.
 #[derive(Clone, Default)]
 pub struct ProblemCache {
-    inner: Arc<Mutex<HashMap<JobId, BuiltProblem>>>,
+    inner: Arc<Mutex<HashMap<JobId, Arc<tokio::sync::OnceCell<BuiltProblem>>>>>,
 }
 
 impl ProblemCache {
     /// The job's problem if it is built already (no database read needed).
     pub fn cached(&self, job: JobId) -> Option<BuiltProblem> {
-        self.inner.lock().ok().and_then(|m| m.get(&job).cloned())
+        let cell = self.inner.lock().ok()?.get(&job).cloned()?;
+        cell.get().cloned()
     }
 
     /// The job's problem, built on a blocking thread on first use.
     pub async fn get(&self, job: JobId, spec: &Value) -> Result<BuiltProblem, String> {
-        if let Some(p) = self.inner.lock().ok().and_then(|m| m.get(&job).cloned()) {
-            return Ok(p);
-        }
-        let problem: ProblemRef =
-            serde_json::from_value(spec.clone()).map_err(|e| format!("problem spec: {e}"))?;
-        let built = tokio::task::spawn_blocking(move || build_problem(&problem))
-            .await
-            .map_err(|e| format!("building the problem: {e}"))?
-            .map_err(|e| format!("the problem cannot be built: {e}"))?;
-        if let Ok(mut m) = self.inner.lock() {
-            // A small bound: the cache only saves rebuilding; drop it all when full.
-            if m.len() >= 64 {
-                m.clear();
+        let cell = {
+            let Ok(mut m) = self.inner.lock() else {
+                return Err("the problem cache is unusable".into());
+            };
+            if !m.contains_key(&job) && m.len() >= 64 {
+                // A small bound: the cache only saves rebuilding; drop the
+                // built ones when full (a build in flight keeps its cell).
+                m.retain(|_, c| c.get().is_none());
             }
-            m.insert(job, built.clone());
-        }
-        Ok(built)
+            m.entry(job).or_default().clone()
+        };
+        cell.get_or_try_init(|| async {
+            let problem: ProblemRef =
+                serde_json::from_value(spec.clone()).map_err(|e| format!("problem spec: {e}"))?;
+            tokio::task::spawn_blocking(move || build_problem(&problem))
+                .await
+                .map_err(|e| format!("building the problem: {e}"))?
+                .map_err(|e| format!("the problem cannot be built: {e}"))
+        })
+        .await
+        .cloned()
     }
 }
 
@@ -179,7 +185,7 @@ pub async fn advance_job(
     handles: &DriverHandles,
     id: JobId,
 ) -> Result<Option<bool>, AdvanceError> {
-    let job = store.load_job(id).await?;
+    let job = store.load_job_with_state(id).await?;
     if job.status != JobStatus::Running {
         return Ok(None);
     }

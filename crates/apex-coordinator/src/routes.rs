@@ -646,7 +646,7 @@ pub async fn report(
             Some(s) => *s,
             None => {
                 // The built problem is cached by job; only a cold cache reads
-                // the job row (whose optimiser state is large).
+                // the job row (without its large optimiser state).
                 let p = match state.problems.cached(JobId(r.job_id)) {
                     Some(p) => p,
                     None => {

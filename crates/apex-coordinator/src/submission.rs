@@ -304,7 +304,7 @@ pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
     };
     let loaded = match &job.state {
         Some(_) => job.clone(),
-        None => match store.load_job(job.id).await {
+        None => match store.load_job_with_state(job.id).await {
             Ok(j) => j,
             Err(_) => return Vec::new(),
         },

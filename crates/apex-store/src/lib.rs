@@ -350,9 +350,15 @@ impl Store {
         dispatch!(self.get_job(Some(team), id, false))
     }
 
-    /// Any team's job with its optimiser state: for the coordinator's own
-    /// loop, not for user requests.
+    /// Any team's job (without its optimiser state): for the coordinator's
+    /// own use, not for user requests.
     pub async fn load_job(&self, id: JobId) -> Result<Job> {
+        dispatch!(self.get_job(None, id, false))
+    }
+
+    /// [`Store::load_job`] with the optimiser state (megabytes for a large
+    /// population): for the driver's advance.
+    pub async fn load_job_with_state(&self, id: JobId) -> Result<Job> {
         dispatch!(self.get_job(None, id, true))
     }
 

@@ -49,6 +49,11 @@ pub(crate) const POSTGRES: Embedded = &[
         "front size",
         include_str!("../../../migrations/postgres/0003_front_size.sql"),
     ),
+    (
+        4,
+        "uncompressed blobs",
+        include_str!("../../../migrations/postgres/0004_uncompressed_blobs.sql"),
+    ),
 ];
 
 #[derive(Debug)]

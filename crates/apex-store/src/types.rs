@@ -280,7 +280,7 @@ pub struct Job {
     pub budget: Value,
     pub status: JobStatus,
     /// The optimiser's state as last written by `create_job` /
-    /// `advance_generation`; read only by [`crate::Store::load_job`] (it is
+    /// `advance_generation`; read only by [`crate::Store::load_job_with_state`] (it is
     /// megabytes for a large population, and a job view polled by a
     /// dashboard must not read it each time), `None` otherwise.
     pub state: Option<String>,

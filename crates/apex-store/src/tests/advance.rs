@@ -88,7 +88,7 @@ async fn concurrent_advances_succeed_exactly_once() {
         let j = s.get_job(r.team, job).await.unwrap();
         assert_eq!((j.version, j.generation), (1, 1));
         assert_eq!(
-            s.load_job(job).await.unwrap().state.as_deref(),
+            s.load_job_with_state(job).await.unwrap().state.as_deref(),
             Some("state after generation 0")
         );
         assert_eq!(j.hypervolume, Some(0.75));

@@ -18,8 +18,13 @@ async fn create_job_writes_job_and_first_generation() {
         let read = s.get_job(team, job.id).await.unwrap();
         assert_eq!(read, job, "what create_job returns is what is stored");
         assert_eq!(read.state, None, "a job view does not read the state");
+        assert_eq!(s.load_job(job.id).await.unwrap().state, None);
         assert_eq!(
-            s.load_job(job.id).await.unwrap().state.as_deref(),
+            s.load_job_with_state(job.id)
+                .await
+                .unwrap()
+                .state
+                .as_deref(),
             Some(new_job("x").state.as_str()),
             "state round-trips byte for byte"
         );
