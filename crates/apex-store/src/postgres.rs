@@ -1212,17 +1212,6 @@ impl PgStore {
             entry.0 += 1;
             entry.1.insert(*generation);
         }
-        // Jobs in id order, so that concurrent reports lock them in one order.
-        for (job, (n, _)) in &per_job {
-            sqlx::query(
-                "UPDATE jobs SET evaluations = evaluations + $1, updated_at = $2 WHERE id = $3",
-            )
-            .bind(n)
-            .bind(now)
-            .bind(job)
-            .execute(&mut *tx)
-            .await?;
-        }
         let results: HashMap<(Uuid, i64), &str> = encoded
             .iter()
             .map(|e| ((e.job_id.0, e.candidate_id), e.result.as_str()))
@@ -1268,6 +1257,22 @@ impl PgStore {
                 .bind(lease.0)
                 .execute(&mut *tx)
                 .await?;
+        }
+        // The job rows last, just before the completeness check: their lock
+        // orders concurrent reports of one job, so that the last of them
+        // sees every other's candidates done, and it is held only from here
+        // to the commit (taken first, it made a herd's reports wait ~0.1 s
+        // each behind one another). Jobs in id order, so that concurrent
+        // reports lock them in one order.
+        for (job, (n, _)) in &per_job {
+            sqlx::query(
+                "UPDATE jobs SET evaluations = evaluations + $1, updated_at = $2 WHERE id = $3",
+            )
+            .bind(n)
+            .bind(now)
+            .bind(job)
+            .execute(&mut *tx)
+            .await?;
         }
         let mut completed_generations = Vec::new();
         for (job, (_, generations)) in &per_job {
