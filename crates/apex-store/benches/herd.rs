@@ -8,9 +8,11 @@
 //! workers long-poll. SQLite (temporary file) and, when reachable,
 //! PostgreSQL (`APEX_TEST_POSTGRES_URL`, in a throw-away schema).
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use apex_store::{JobAction, LeaseAsk, NewCandidate, NewJob, Store, StoreOptions};
+use apex_store::{JobAction, LeaseAsk, NewCandidate, NewJob, Store};
+
+mod common;
 use serde_json::json;
 
 const NOW: i64 = 1_700_000_000_000;
@@ -26,47 +28,8 @@ fn main() {
     let asks = env_or("APEX_BENCH_ASKS", 1000);
     let batch = env_or("APEX_BENCH_BATCH", 10);
     let rounds = env_or("APEX_BENCH_ROUNDS", 5);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("tokio runtime");
-    rt.block_on(async move {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let url = format!("sqlite://{}", dir.path().join("bench.db").display());
-        let store = Store::connect(&url).await.expect("SQLite store");
-        run("sqlite", &store, asks, batch, rounds).await;
-        store.close().await;
-        let base = std::env::var("APEX_TEST_POSTGRES_URL")
-            .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".to_owned());
-        let admin = match sqlx::postgres::PgPoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(Duration::from_secs(5))
-            .connect(&base)
-            .await
-        {
-            Ok(pool) => pool,
-            Err(e) => {
-                println!("postgres: unreachable at {base} ({e}), skipped");
-                return;
-            }
-        };
-        let schema = format!("apex_bench_{}", uuid::Uuid::new_v4().simple());
-        sqlx::query(&format!("CREATE SCHEMA {schema}"))
-            .execute(&admin)
-            .await
-            .expect("create schema");
-        let sep = if base.contains('?') { '&' } else { '?' };
-        let url = format!("{base}{sep}options[search_path]={schema}");
-        let store = Store::connect_with(&url, &StoreOptions::default())
-            .await
-            .expect("PostgreSQL store");
-        run("postgres", &store, asks, batch, rounds).await;
-        store.close().await;
-        sqlx::query(&format!("DROP SCHEMA {schema} CASCADE"))
-            .execute(&admin)
-            .await
-            .expect("drop schema");
+    common::each_engine(|engine, store| async move {
+        run(engine, &store, asks, batch, rounds).await;
     });
 }
 

@@ -10,62 +10,23 @@
 
 use std::time::{Duration, Instant};
 
-use apex_store::{JobAction, NewCandidate, NewJob, ReportItem, Store, StoreOptions};
+use apex_store::{JobAction, NewCandidate, NewJob, ReportItem, Store};
 use serde_json::json;
 
 const BATCH: usize = 100;
 const NOW: i64 = 1_700_000_000_000;
+
+mod common;
 
 fn main() {
     let total: u64 = std::env::var("APEX_BENCH_CANDIDATES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(20_000);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("tokio runtime");
-    rt.block_on(async move {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let url = format!("sqlite://{}", dir.path().join("bench.db").display());
-        let store = Store::connect(&url).await.expect("SQLite store");
+    common::each_engine(|engine, store| async move {
         for workers in [1, 4] {
-            run("sqlite", &store, total, workers).await;
+            run(engine, &store, total, workers).await;
         }
-        store.close().await;
-        let base = std::env::var("APEX_TEST_POSTGRES_URL")
-            .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".to_owned());
-        let admin = match sqlx::postgres::PgPoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(Duration::from_secs(5))
-            .connect(&base)
-            .await
-        {
-            Ok(pool) => pool,
-            Err(e) => {
-                println!("postgres: unreachable at {base} ({e}), skipped");
-                return;
-            }
-        };
-        let schema = format!("apex_bench_{}", uuid::Uuid::new_v4().simple());
-        sqlx::query(&format!("CREATE SCHEMA {schema}"))
-            .execute(&admin)
-            .await
-            .expect("create schema");
-        let sep = if base.contains('?') { '&' } else { '?' };
-        let url = format!("{base}{sep}options[search_path]={schema}");
-        let store = Store::connect_with(&url, &StoreOptions::default())
-            .await
-            .expect("PostgreSQL store");
-        for workers in [1, 4] {
-            run("postgres", &store, total, workers).await;
-        }
-        store.close().await;
-        sqlx::query(&format!("DROP SCHEMA {schema} CASCADE"))
-            .execute(&admin)
-            .await
-            .expect("drop schema");
     });
 }
 
