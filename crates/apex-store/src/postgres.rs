@@ -869,17 +869,7 @@ impl PgStore {
         }
         let expires_at = now.saturating_add(lease_ms);
         let mut tx = self.begin_lease_tx().await?;
-        let ids: Vec<Uuid> = asks.iter().map(|a| a.worker.0).collect();
-        let seen: Vec<Uuid> = sqlx::query_scalar(
-            "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
-             WHERE id = ANY($2::uuid[]) RETURNING id",
-        )
-        .bind(now)
-        .bind(&ids)
-        .fetch_all(&mut *tx)
-        .await?;
-        let seen: BTreeSet<Uuid> = seen.into_iter().collect();
-        let known: Vec<bool> = asks.iter().map(|a| seen.contains(&a.worker.0)).collect();
+        let known = see_workers(&mut tx, asks, now).await?;
 
         // Per share: (ask index, [(created_at, job, candidate, generation, x)]).
         type Pick = (i64, Uuid, i64, i64, String);
@@ -1436,6 +1426,24 @@ impl PgStore {
     }
 }
 
+/// Marks the asking workers seen now; which of them exist (one flag per ask).
+async fn see_workers(tx: &mut PgConnection, asks: &[LeaseAsk], now: i64) -> Result<Vec<bool>> {
+    if asks.is_empty() {
+        return Ok(Vec::new());
+    }
+    let ids: Vec<Uuid> = asks.iter().map(|a| a.worker.0).collect();
+    let seen: Vec<Uuid> = sqlx::query_scalar(
+        "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
+         WHERE id = ANY($2::uuid[]) RETURNING id",
+    )
+    .bind(now)
+    .bind(&ids)
+    .fetch_all(&mut *tx)
+    .await?;
+    let seen: BTreeSet<Uuid> = seen.into_iter().collect();
+    Ok(ids.iter().map(|id| seen.contains(id)).collect())
+}
+
 /// Writes a generation's candidates in their final state, one statement:
 /// answered from the evaluation cache (done), handed out to one of the
 /// `handout`'s waiting workers (leased, with its lease rows written here
@@ -1462,22 +1470,7 @@ async fn write_generation(
         .map(|c| hits.get(&c.cache_key[..]).cloned())
         .collect();
     // The waiting workers that still exist are seen now.
-    let mut known = vec![false; handout.asks.len()];
-    if !handout.asks.is_empty() {
-        let ids: Vec<Uuid> = handout.asks.iter().map(|a| a.worker.0).collect();
-        let seen: Vec<Uuid> = sqlx::query_scalar(
-            "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
-             WHERE id = ANY($2::uuid[]) RETURNING id",
-        )
-        .bind(now)
-        .bind(&ids)
-        .fetch_all(&mut *tx)
-        .await?;
-        let seen: BTreeSet<Uuid> = seen.into_iter().collect();
-        for (k, id) in known.iter_mut().zip(&ids) {
-            *k = seen.contains(id);
-        }
-    }
+    let known = see_workers(&mut *tx, handout.asks, now).await?;
     let plan = validate::plan_generation(head, cached, handout, &known, now);
     if !plan.shares.is_empty() {
         let ids: Vec<Uuid> = plan.shares.iter().map(|(_, l, _)| l.0).collect();

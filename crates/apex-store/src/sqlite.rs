@@ -900,26 +900,7 @@ impl SqliteStore {
         let expires_at = now.saturating_add(lease_ms);
         let mut tx = self.begin().await?;
         // Every asking worker is seen now; unknown ones get NotFound.
-        let ids = serde_json::to_string(
-            &asks
-                .iter()
-                .map(|a| a.worker.to_string())
-                .collect::<Vec<_>>(),
-        )
-        .unwrap_or_else(|_| "[]".into());
-        let seen: Vec<String> = sqlx::query_scalar(
-            "UPDATE workers SET last_seen_at = max(last_seen_at, ?1) \
-             WHERE id IN (SELECT value FROM json_each(?2)) RETURNING id",
-        )
-        .bind(now)
-        .bind(&ids)
-        .fetch_all(&mut *tx)
-        .await?;
-        let seen: BTreeSet<String> = seen.into_iter().collect();
-        let known: Vec<bool> = asks
-            .iter()
-            .map(|a| seen.contains(&a.worker.to_string()))
-            .collect();
+        let known = see_workers(&mut tx, asks, now).await?;
 
         // A pick: (index into `jobs`, candidate id, x); a share: an ask's picks.
         type Pick = (usize, i64, String);
@@ -1566,6 +1547,24 @@ async fn report_batch_in(
     Ok(answers)
 }
 
+/// Marks the asking workers seen now; which of them exist (one flag per ask).
+async fn see_workers(tx: &mut Tx, asks: &[LeaseAsk], now: i64) -> Result<Vec<bool>> {
+    if asks.is_empty() {
+        return Ok(Vec::new());
+    }
+    let ids: Vec<String> = asks.iter().map(|a| a.worker.to_string()).collect();
+    let seen: Vec<String> = sqlx::query_scalar(
+        "UPDATE workers SET last_seen_at = max(last_seen_at, ?1) \
+         WHERE id IN (SELECT value FROM json_each(?2)) RETURNING id",
+    )
+    .bind(now)
+    .bind(serde_json::to_string(&ids).unwrap_or_else(|_| "[]".into()))
+    .fetch_all(&mut **tx)
+    .await?;
+    let seen: BTreeSet<String> = seen.into_iter().collect();
+    Ok(ids.iter().map(|id| seen.contains(id)).collect())
+}
+
 /// Writes a generation's candidates in their final state, one statement:
 /// answered from the evaluation cache (done), handed out to one of the
 /// `handout`'s waiting workers (leased, with its lease rows written here
@@ -1593,22 +1592,7 @@ async fn write_generation(
         .map(|c| hits.get(&c.cache_key[..]).cloned())
         .collect();
     // The waiting workers that still exist are seen now.
-    let mut known = vec![false; handout.asks.len()];
-    if !handout.asks.is_empty() {
-        let ids: Vec<String> = handout.asks.iter().map(|a| a.worker.to_string()).collect();
-        let seen: Vec<String> = sqlx::query_scalar(
-            "UPDATE workers SET last_seen_at = max(last_seen_at, ?1) \
-             WHERE id IN (SELECT value FROM json_each(?2)) RETURNING id",
-        )
-        .bind(now)
-        .bind(serde_json::to_string(&ids).unwrap_or_else(|_| "[]".into()))
-        .fetch_all(&mut **tx)
-        .await?;
-        let seen: BTreeSet<String> = seen.into_iter().collect();
-        for (k, id) in known.iter_mut().zip(&ids) {
-            *k = seen.contains(id);
-        }
-    }
+    let known = see_workers(tx, handout.asks, now).await?;
     let plan = validate::plan_generation(head, cached, handout, &known, now);
     if !plan.shares.is_empty() {
         let leases: Vec<(String, String, usize)> = plan
