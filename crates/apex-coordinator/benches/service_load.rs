@@ -135,6 +135,8 @@ impl Server {
         let thread = std::thread::spawn(move || {
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(env_or("APEX_BENCH_SERVER_THREADS", 2))
+                // Named apart from the clients' threads, for profilers.
+                .thread_name("coordinator")
                 .enable_all()
                 .build()
                 .expect("server runtime");
