@@ -12,6 +12,7 @@ mod jobs;
 mod leases;
 mod misc;
 mod tokens;
+mod upgrade;
 
 use std::future::Future;
 
