@@ -945,27 +945,7 @@ impl PgStore {
         .bind(&lease_ids)
         .execute(&mut *tx)
         .await?;
-        sqlx::query(
-            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-             SELECT id, worker_id, 'active', items, $4, $5 \
-             FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)",
-        )
-        .bind(&ids)
-        .bind(&workers)
-        .bind(&sizes)
-        .bind(now)
-        .bind(expires_at)
-        .execute(&mut *tx)
-        .await
-        .map_err(|e| {
-            map_constraint(
-                e,
-                || StoreError::Conflict {
-                    what: "lease id collision".into(),
-                },
-                || StoreError::NotFound { what: "worker" },
-            )
-        })?;
+        insert_leases(&mut tx, &ids, &workers, &sizes, now, expires_at).await?;
         let distinct: Vec<Uuid> = job_ids
             .iter()
             .copied()
@@ -1426,6 +1406,39 @@ impl PgStore {
     }
 }
 
+/// Writes active leases: `ids[i]` held by `workers[i]` over `sizes[i]` candidates.
+async fn insert_leases(
+    tx: &mut PgConnection,
+    ids: &[Uuid],
+    workers: &[Uuid],
+    sizes: &[i64],
+    now: i64,
+    expires_at: i64,
+) -> Result<()> {
+    sqlx::query(
+        "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+         SELECT id, worker_id, 'active', items, $4, $5 \
+         FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)",
+    )
+    .bind(ids)
+    .bind(workers)
+    .bind(sizes)
+    .bind(now)
+    .bind(expires_at)
+    .execute(&mut *tx)
+    .await
+    .map_err(|e| {
+        map_constraint(
+            e,
+            || StoreError::Conflict {
+                what: "lease id collision".into(),
+            },
+            || StoreError::NotFound { what: "worker" },
+        )
+    })?;
+    Ok(())
+}
+
 /// Marks the asking workers seen now; which of them exist (one flag per ask).
 async fn see_workers(tx: &mut PgConnection, asks: &[LeaseAsk], now: i64) -> Result<Vec<bool>> {
     if asks.is_empty() {
@@ -1484,18 +1497,7 @@ async fn write_generation(
             .iter()
             .map(|(_, _, share)| i64::try_from(share.len()).unwrap_or(i64::MAX))
             .collect();
-        sqlx::query(
-            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-             SELECT id, worker_id, 'active', items, $4, $5 \
-             FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)",
-        )
-        .bind(&ids)
-        .bind(&workers)
-        .bind(&sizes)
-        .bind(now)
-        .bind(plan.expires_at)
-        .execute(&mut *tx)
-        .await?;
+        insert_leases(tx, &ids, &workers, &sizes, now, plan.expires_at).await?;
     }
     let ids: Vec<i64> = rows.iter().map(|c| c.id).collect();
     let xs: Vec<&str> = rows.iter().map(|c| c.x.as_str()).collect();

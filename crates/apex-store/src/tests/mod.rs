@@ -100,28 +100,9 @@ where
     }
 
     // PostgreSQL: a fresh schema, selected through the URL's search_path.
-    let base = postgres_url();
-    let admin = match PgPoolOptions::new()
-        .max_connections(1)
-        .acquire_timeout(std::time::Duration::from_secs(5))
-        .connect(&base)
-        .await
-    {
-        Ok(pool) => pool,
-        Err(e) => {
-            if std::env::var("CI").as_deref() == Ok("true") {
-                panic!("PostgreSQL at {base} is unreachable and CI=true: {e}");
-            }
-            eprintln!("NOTICE: PostgreSQL at {base} is unreachable ({e}); skipping its half");
-            return;
-        }
+    let Some((admin, schema, url)) = fresh_postgres_schema().await else {
+        return;
     };
-    let schema = format!("apex_test_{}", uuid::Uuid::new_v4().simple());
-    sqlx::query(&format!("CREATE SCHEMA {schema}"))
-        .execute(&admin)
-        .await
-        .expect("create test schema");
-    let url = with_search_path(&base, &schema);
     let outcome = match Store::connect(&url).await {
         Ok(store) => {
             assert_eq!(store.engine(), Engine::Postgres);
@@ -137,15 +118,48 @@ where
             Err(Box::new(format!("open PostgreSQL store: {e:#?}")) as Box<dyn std::any::Any + Send>)
         }
     };
+    drop_postgres_schema(admin, &schema).await;
+    if let Err(panic) = outcome {
+        eprintln!("failed on PostgreSQL");
+        std::panic::resume_unwind(panic);
+    }
+}
+
+/// A fresh, empty PostgreSQL schema: the admin pool, the schema's name and
+/// a URL that selects it. `None` (after a notice) when PostgreSQL cannot be
+/// reached, unless `CI=true`: then it panics.
+pub(crate) async fn fresh_postgres_schema() -> Option<(sqlx::PgPool, String, String)> {
+    let base = postgres_url();
+    let admin = match PgPoolOptions::new()
+        .max_connections(1)
+        .acquire_timeout(std::time::Duration::from_secs(5))
+        .connect(&base)
+        .await
+    {
+        Ok(pool) => pool,
+        Err(e) => {
+            if std::env::var("CI").as_deref() == Ok("true") {
+                panic!("PostgreSQL at {base} is unreachable and CI=true: {e}");
+            }
+            eprintln!("NOTICE: PostgreSQL at {base} is unreachable ({e}); skipping its half");
+            return None;
+        }
+    };
+    let schema = format!("apex_test_{}", uuid::Uuid::new_v4().simple());
+    sqlx::query(&format!("CREATE SCHEMA {schema}"))
+        .execute(&admin)
+        .await
+        .expect("create test schema");
+    let url = with_search_path(&base, &schema);
+    Some((admin, schema, url))
+}
+
+pub(crate) async fn drop_postgres_schema(admin: sqlx::PgPool, schema: &str) {
     sqlx::query(&format!("DROP SCHEMA {schema} CASCADE"))
         .execute(&admin)
         .await
         .expect("drop test schema");
     admin.close().await;
-    if let Err(panic) = outcome {
-        eprintln!("failed on PostgreSQL");
-        std::panic::resume_unwind(panic);
-    }
 }
 
 // ---- fixtures ---------------------------------------------------------------

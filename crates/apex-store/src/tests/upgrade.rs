@@ -115,28 +115,9 @@ async fn a_first_schema_sqlite_database_is_upgraded_without_loss() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_first_schema_postgres_database_is_upgraded_without_loss() {
-    let base = postgres_url();
-    let admin = match PgPoolOptions::new()
-        .max_connections(1)
-        .acquire_timeout(std::time::Duration::from_secs(5))
-        .connect(&base)
-        .await
-    {
-        Ok(pool) => pool,
-        Err(e) => {
-            if std::env::var("CI").as_deref() == Ok("true") {
-                panic!("PostgreSQL at {base} is unreachable and CI=true: {e}");
-            }
-            eprintln!("NOTICE: PostgreSQL at {base} is unreachable ({e}); skipped");
-            return;
-        }
+    let Some((admin, schema, url)) = fresh_postgres_schema().await else {
+        return;
     };
-    let schema = format!("apex_test_{}", uuid::Uuid::new_v4().simple());
-    sqlx::query(&format!("CREATE SCHEMA {schema}"))
-        .execute(&admin)
-        .await
-        .unwrap();
-    let url = with_search_path(&base, &schema);
     let outcome = tokio::spawn(async move {
         let pool = PgPoolOptions::new()
             .max_connections(1)
@@ -174,10 +155,7 @@ async fn a_first_schema_postgres_database_is_upgraded_without_loss() {
         pool.close().await;
     })
     .await;
-    sqlx::query(&format!("DROP SCHEMA {schema} CASCADE"))
-        .execute(&admin)
-        .await
-        .unwrap();
+    drop_postgres_schema(admin, &schema).await;
     if let Err(e) = outcome {
         std::panic::resume_unwind(e.into_panic());
     }
