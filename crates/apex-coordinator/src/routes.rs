@@ -882,13 +882,17 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
          apex_workers_alive {}\n\
          # HELP apex_leases_handed_out_total Leases this coordinator gave parked lease requests as it wrote a generation.\n\
          # TYPE apex_leases_handed_out_total counter\n\
-         apex_leases_handed_out_total {}\n",
+         apex_leases_handed_out_total {}\n\
+         # HELP apex_lease_requests_parked Lease requests waiting at this coordinator for work.\n\
+         # TYPE apex_lease_requests_parked gauge\n\
+         apex_lease_requests_parked {}\n",
         m.evaluations_total,
         m.queue_depth,
         m.leased,
         m.leases_expired_total,
         m.workers_alive,
-        state.driver.waiting.handed_out()
+        state.driver.waiting.handed_out(),
+        state.driver.waiting.len()
     );
     Ok((
         [(

@@ -263,20 +263,35 @@ async fn parked_long_polls_get_each_generation_as_it_is_written(db: &TestDb) {
     for i in 0..WORKERS {
         workers.push(app.register(&worker_token, &format!("parked-{i}")).await);
     }
-    let handed_out = || async {
-        let text = app
-            .client
-            .get(format!("{}/metrics", app.address))
-            .send()
-            .await
-            .expect("metrics")
-            .text()
-            .await
-            .expect("metrics text");
-        text.lines()
-            .find_map(|l| l.strip_prefix("apex_leases_handed_out_total "))
-            .and_then(|v| v.trim().parse::<u64>().ok())
-            .expect("apex_leases_handed_out_total")
+    let metric = |name: &'static str| {
+        let app = app.clone();
+        async move {
+            let text = app
+                .client
+                .get(format!("{}/metrics", app.address))
+                .send()
+                .await
+                .expect("metrics")
+                .text()
+                .await
+                .expect("metrics text");
+            text.lines()
+                .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+                .and_then(|v| v.trim().parse::<u64>().ok())
+                .unwrap_or_else(|| panic!("{name} in {text}"))
+        }
+    };
+    let handed_out = || metric("apex_leases_handed_out_total");
+    // Until every poll has found the queue empty and parked.
+    let all_parked = || async {
+        let start = std::time::Instant::now();
+        while metric("apex_lease_requests_parked").await < WORKERS as u64 {
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "the polls did not park"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
     };
     let park_all = || {
         workers
@@ -316,8 +331,7 @@ async fn parked_long_polls_get_each_generation_as_it_is_written(db: &TestDb) {
     };
 
     let polls = park_all();
-    // Let every poll find the queue empty and park.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    all_parked().await;
     let job = app
         .submit(
             &submitter,
@@ -337,7 +351,7 @@ async fn parked_long_polls_get_each_generation_as_it_is_written(db: &TestDb) {
     // Park again, then report: the last report completes generation 0 and
     // the advance hands generation 1 to the parked polls.
     let polls = park_all();
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    all_parked().await;
     for (grant, &w) in grants.iter().zip(&workers) {
         let r = app
             .report_raw(&worker_token, w, grant.lease_id, evaluate(grant))
