@@ -415,6 +415,7 @@ impl PgStore {
             problem: &job.problem,
             problem_spec: &encoded.problem_spec,
             generation: 0,
+            running: status == JobStatus::Running,
         };
         let (cached, leases) =
             write_generation(&mut tx, &head, &rows, started.unwrap_or(Handout::NONE), now).await?;
@@ -739,16 +740,10 @@ impl PgStore {
                 problem: &problem,
                 problem_spec: &problem_spec,
                 generation: next_generation,
+                // A job paused meanwhile keeps its new generation pending.
+                running: status == JobStatus::Running,
             };
-            // A job paused meanwhile keeps its new generation pending.
-            let handout = if status == JobStatus::Running {
-                handout
-            } else {
-                Handout::NONE
-            };
-            let asked = leases.len();
             (cached, leases) = write_generation(&mut tx, &head, &rows, handout, now).await?;
-            leases.resize(asked, None);
             complete = cached > 0 && generation_complete(&mut tx, job, next_generation).await?;
         }
         tx.commit().await?;

@@ -455,6 +455,7 @@ impl SqliteStore {
             problem: &job.problem,
             problem_spec: &encoded.problem_spec,
             generation: 0,
+            running: status == JobStatus::Running,
         };
         let (cached, leases) =
             write_generation(&mut tx, &head, &rows, started.unwrap_or(Handout::NONE), now).await?;
@@ -777,16 +778,10 @@ impl SqliteStore {
                 problem: &problem,
                 problem_spec: &problem_spec,
                 generation: next_generation,
+                // A job paused meanwhile keeps its new generation pending.
+                running: status == JobStatus::Running,
             };
-            // A job paused meanwhile keeps its new generation pending.
-            let handout = if status == JobStatus::Running {
-                handout
-            } else {
-                Handout::NONE
-            };
-            let asked = leases.len();
             (cached, leases) = write_generation(&mut tx, &head, &rows, handout, now).await?;
-            leases.resize(asked, None);
             complete = cached > 0 && generation_complete(&mut tx, job, next_generation).await?;
         }
         tx.commit().await?;
@@ -998,15 +993,7 @@ impl SqliteStore {
                 what: "candidates changed while being leased".into(),
             });
         }
-        sqlx::query(
-            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-             SELECT value ->> 0, value ->> 1, 'active', value ->> 2, ?2, ?3 FROM json_each(?1)",
-        )
-        .bind(serde_json::to_string(&rows).unwrap_or_else(|_| "[]".into()))
-        .bind(now)
-        .bind(expires_at)
-        .execute(&mut *tx)
-        .await?;
+        insert_leases(&mut tx, &rows, now, expires_at).await?;
         tx.commit().await?;
 
         let mut parsed: Vec<(JobId, Value)> = Vec::with_capacity(jobs.len());
@@ -1547,6 +1534,25 @@ async fn report_batch_in(
     Ok(answers)
 }
 
+/// Writes active leases, one per (lease id, worker id, number of candidates).
+async fn insert_leases(
+    tx: &mut Tx,
+    leases: &[(String, String, usize)],
+    now: i64,
+    expires_at: i64,
+) -> Result<()> {
+    sqlx::query(
+        "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+         SELECT value ->> 0, value ->> 1, 'active', value ->> 2, ?2, ?3 FROM json_each(?1)",
+    )
+    .bind(serde_json::to_string(leases).unwrap_or_else(|_| "[]".into()))
+    .bind(now)
+    .bind(expires_at)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
 /// Marks the asking workers seen now; which of them exist (one flag per ask).
 async fn see_workers(tx: &mut Tx, asks: &[LeaseAsk], now: i64) -> Result<Vec<bool>> {
     if asks.is_empty() {
@@ -1606,15 +1612,7 @@ async fn write_generation(
                 )
             })
             .collect();
-        sqlx::query(
-            "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
-             SELECT value ->> 0, value ->> 1, 'active', value ->> 2, ?2, ?3 FROM json_each(?1)",
-        )
-        .bind(serde_json::to_string(&leases).unwrap_or_else(|_| "[]".into()))
-        .bind(now)
-        .bind(plan.expires_at)
-        .execute(&mut **tx)
-        .await?;
+        insert_leases(tx, &leases, now, plan.expires_at).await?;
     }
     let payload = serde_json::to_string(
         &rows

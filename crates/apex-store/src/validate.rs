@@ -390,13 +390,16 @@ pub(crate) struct GenerationHead<'a> {
     pub problem: &'a str,
     pub problem_spec: &'a str,
     pub generation: i64,
+    /// Only a running job's candidates are handed out.
+    pub running: bool,
 }
 
 /// Plans a generation write: rows with a cached result are done; the others
 /// go, in candidate order, to the `handout`'s asks that fit the job (known
 /// worker, team scope, problem), each up to its `max_n`. An ask that could
 /// not be a lease request (bad `max_n` or `lease_ms`) gets nothing rather
-/// than failing the write.
+/// than failing the write, and so does every ask when the job is not
+/// running.
 pub(crate) fn plan_generation(
     head: &GenerationHead<'_>,
     cached: Vec<Option<String>>,
@@ -410,7 +413,7 @@ pub(crate) fn plan_generation(
         shares: Vec::new(),
         expires_at: now.saturating_add(handout.lease_ms),
     };
-    if lease_ms_in_range(handout.lease_ms).is_err() {
+    if !head.running || lease_ms_in_range(handout.lease_ms).is_err() {
         return plan;
     }
     let eligible: Vec<(usize, usize)> = handout
@@ -419,8 +422,7 @@ pub(crate) fn plan_generation(
         .enumerate()
         .filter(|&(i, a)| {
             known.get(i).copied().unwrap_or(false)
-                && a.max_n > 0
-                && lease_request(a.max_n, handout.lease_ms).is_ok()
+                && (1..=MAX_BATCH).contains(&a.max_n)
                 && a.team.is_none_or(|t| t == head.team)
                 && a.problems.iter().any(|p| p == head.problem)
         })

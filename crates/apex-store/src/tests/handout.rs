@@ -131,15 +131,7 @@ async fn a_started_job_is_leased_to_the_waiting_workers_that_fit_it() {
 async fn an_advance_hands_out_the_next_generation_and_expired_handouts_go_back() {
     each_engine(|db| async move {
         let s = &db.store;
-        let r = running_job(s, 2).await;
-        let lease = s
-            .lease_batch(r.worker, 2, LEASE_MS, &problems(), T0 + 1)
-            .await
-            .unwrap()
-            .unwrap();
-        s.report(lease.id, r.worker, &results_of(&lease), T0 + 2)
-            .await
-            .unwrap();
+        let r = evaluated_job(s, 2).await;
         let slow = s.register_worker("slow", &problems(), 1, T0).await.unwrap();
         let fast = s.register_worker("fast", &problems(), 1, T0).await.unwrap();
         let asks = [
@@ -147,16 +139,8 @@ async fn an_advance_hands_out_the_next_generation_and_expired_handouts_go_back()
             ask(r.worker, None, 3, &["dlc"]),
         ];
         let advance = Advance {
-            expected_version: r.job.version,
-            expected_generation: 0,
-            state: "s1".into(),
-            stats: GenerationStats {
-                evaluations: 2,
-                hypervolume: Some(1.0),
-                feasible_share: 1.0,
-                front: json!([]),
-            },
             to: AdvanceTo::Next(candidates(10, 5)),
+            ..advance_to_next(r.job.version, 0, 10)
         };
         // A stale advance hands out nothing and writes nothing.
         let stale = Advance {
@@ -293,31 +277,13 @@ async fn a_handout_that_cannot_be_a_lease_leaves_the_generation_pending() {
 async fn a_paused_job_hands_out_nothing_when_it_advances() {
     each_engine(|db| async move {
         let s = &db.store;
-        let r = running_job(s, 2).await;
-        let lease = s
-            .lease_batch(r.worker, 2, LEASE_MS, &problems(), T0 + 1)
-            .await
-            .unwrap()
-            .unwrap();
-        s.report(lease.id, r.worker, &results_of(&lease), T0 + 2)
-            .await
-            .unwrap();
+        let r = evaluated_job(s, 2).await;
         s.apply_action(r.team, r.job.id, JobAction::Pause, T0 + 3)
             .await
             .unwrap();
         let asks = [ask(r.worker, None, 10, &["dlc"])];
-        let advance = Advance {
-            expected_version: s.get_job(r.team, r.job.id).await.unwrap().version,
-            expected_generation: 0,
-            state: "s1".into(),
-            stats: GenerationStats {
-                evaluations: 2,
-                hypervolume: None,
-                feasible_share: 1.0,
-                front: json!([]),
-            },
-            to: AdvanceTo::Next(candidates(10, 4)),
-        };
+        let version = s.get_job(r.team, r.job.id).await.unwrap().version;
+        let advance = advance_to_next(version, 0, 10);
         let (out, leases) = s
             .advance_generation_with(
                 r.job.id,

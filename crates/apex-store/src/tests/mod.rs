@@ -234,3 +234,33 @@ pub(crate) fn results_of(lease: &Lease) -> Vec<ReportItem> {
         })
         .collect()
 }
+
+/// Runs generation 0 of a fresh job to completion through a worker.
+pub(crate) async fn evaluated_job(s: &Store, n: u64) -> Running {
+    let r = running_job(s, n).await;
+    let lease = s
+        .lease_batch(r.worker, n as usize, 60_000, &problems(), T0 + 1)
+        .await
+        .unwrap()
+        .unwrap();
+    s.report(lease.id, r.worker, &results_of(&lease), T0 + 2)
+        .await
+        .unwrap();
+    r
+}
+
+/// Past `generation` at `version`, to 4 new candidates from `first_id` on.
+pub(crate) fn advance_to_next(version: i64, generation: i64, first_id: u64) -> Advance {
+    Advance {
+        expected_version: version,
+        expected_generation: generation,
+        state: format!("state after generation {generation}"),
+        stats: GenerationStats {
+            evaluations: 4,
+            hypervolume: Some(0.75),
+            feasible_share: 0.5,
+            front: json!([[1.0, 2.0], [2.0, 1.0]]),
+        },
+        to: AdvanceTo::Next(candidates(first_id, 4)),
+    }
+}
