@@ -25,9 +25,7 @@ use std::sync::{Arc, Mutex};
 
 use apex_opt::{indicators, Evaluation, Nsga2, TellError, PROGRESS_HYPERVOLUME_MAX_OBJECTIVES};
 use apex_proto::{FrontPoint, ProblemRef};
-use apex_store::{
-    Advance, AdvanceTo, GenerationStats, Handout, JobId, JobStatus, Store, StoreError,
-};
+use apex_store::{Advance, AdvanceTo, GenerationStats, JobId, JobStatus, Store, StoreError};
 use serde_json::Value;
 use tokio::sync::{watch, Notify};
 
@@ -86,8 +84,6 @@ pub struct DriverHandles {
     /// Lease requests parked for work: an advance leases the new generation
     /// to them as it writes it (see `waiting.rs`).
     pub waiting: WaitingRoom,
-    /// Length of the leases handed out so.
-    pub lease_ms: i64,
 }
 
 /// Why a job could not be advanced (turned into a failed job).
@@ -242,14 +238,6 @@ pub async fn advance_job(
     } else {
         AdvanceTo::Next(candidates_of(&optimiser))
     };
-    let waiting = match &to {
-        AdvanceTo::Next(candidates) => {
-            handles
-                .waiting
-                .take_for(job.team_id, &job.problem, candidates.len())
-        }
-        AdvanceTo::Complete => Default::default(),
-    };
     let state = serde_json::to_string(&optimiser)
         .map_err(|e| AdvanceError::Fatal(format!("serialising the optimiser state: {e}")))?;
     let advance = Advance {
@@ -259,13 +247,19 @@ pub async fn advance_job(
         stats,
         to,
     };
-    let handout = Handout {
-        asks: waiting.asks(),
-        lease_ms: handles.lease_ms,
+    // Taken from the room only now, so that they are out of it for no more
+    // than the write itself.
+    let waiting = match &advance.to {
+        AdvanceTo::Next(candidates) => {
+            handles
+                .waiting
+                .take_for(job.team_id, &job.problem, candidates.len())
+        }
+        AdvanceTo::Complete => Default::default(),
     };
     // On an error `waiting` is dropped unanswered: its requests look again.
     match store
-        .advance_generation_with(id, &advance, handout, now_ms())
+        .advance_generation_with(id, &advance, waiting.handout(), now_ms())
         .await
     {
         Ok((outcome, leases)) => {

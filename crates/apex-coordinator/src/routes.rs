@@ -58,17 +58,13 @@ pub async fn submit_job(
             .driver
             .waiting
             .take_for(caller.team, &valid.new_job.problem, valid.candidates.len());
-    let handout = apex_store::Handout {
-        asks: waiting.asks(),
-        lease_ms: state.config.lease_ms(),
-    };
     let (job, leases) = state
         .store
         .create_started_job(
             caller.team,
             &valid.new_job,
             &valid.candidates,
-            handout,
+            waiting.handout(),
             now_ms(),
         )
         .await?;

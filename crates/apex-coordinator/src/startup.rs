@@ -173,8 +173,7 @@ impl Application {
             driver: DriverHandles {
                 poke: Arc::new(Notify::new()),
                 work: Arc::new(Notify::new()),
-                waiting: Default::default(),
-                lease_ms,
+                waiting: crate::waiting::WaitingRoom::new(lease_ms),
             },
             shutdown: shutdown_rx,
             workers: Arc::new(Mutex::new(HashMap::new())),

@@ -274,7 +274,6 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
         .map_err(|e| ApiError::internal(&format!("job {}: budget column: {e}", job.id)))
 }
 
-/// A job as the API shows it.
 /// The lowest value of each objective over the feasible members of the
 /// optimiser's population (elitist: they are the best found so far). Read off
 /// the job's stored state, so the jobs list needs no history query; a state
@@ -282,12 +281,9 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
 ///
 /// The state is megabytes for a large population and changes only when the
 /// job's `version` does (each advance), so the answer is kept per (job,
-/// version): a dashboard polling a running job, or a jobs list, parses each
-/// state once.
-/// The best value of each objective over the feasible population, from the
-/// optimiser state. Cached per (job, version), so the state — megabytes for
-/// a large population — is read and parsed once per generation, not once per
-/// look at the job.
+/// version): a dashboard polling a running job, or a jobs list, reads and
+/// parses each state once (job reads leave the state out; it is loaded here
+/// on a miss).
 pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
     type Cache = std::sync::Mutex<std::collections::HashMap<(apex_store::JobId, i64), Vec<f64>>>;
     static CACHE: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
@@ -302,12 +298,8 @@ pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
     let Ok(n_objectives) = budget_of(job).map(|b| b.objective_names.len()) else {
         return Vec::new();
     };
-    let loaded = match &job.state {
-        Some(_) => job.clone(),
-        None => match store.load_job_with_state(job.id).await {
-            Ok(j) => j,
-            Err(_) => return Vec::new(),
-        },
+    let Ok(loaded) = store.load_job_with_state(job.id).await else {
+        return Vec::new();
     };
     let key = (loaded.id, loaded.version);
     let Ok(best) =
@@ -352,7 +344,7 @@ fn best_objectives_of_state(job: &Job, n_objectives: usize) -> Vec<f64> {
         .collect()
 }
 
-/// The API's view of a job; `best_objectives` from [`best_objectives`].
+/// A job as the API shows it; `best_objectives` from [`best_objectives`].
 pub fn job_view(job: &Job, best_objectives: Vec<f64>) -> Result<JobView, ApiError> {
     let budget = budget_of(job)?;
     let problem: ProblemRef = serde_json::from_value(job.problem_spec.clone())

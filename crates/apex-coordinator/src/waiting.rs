@@ -29,7 +29,7 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use apex_store::{Lease, LeaseAsk, TeamId};
+use apex_store::{Handout, Lease, LeaseAsk, TeamId};
 use tokio::sync::oneshot;
 
 /// Where a waiting request is found again.
@@ -49,14 +49,24 @@ struct Room {
 }
 
 /// Cheap to clone: one room per coordinator process.
-#[derive(Clone, Default)]
+#[derive(Clone)]
 pub struct WaitingRoom {
     inner: Arc<Mutex<Room>>,
+    /// Length of the leases handed out (the coordinator's lease length).
+    lease_ms: i64,
     /// Leases handed out so far (`apex_leases_handed_out_total`).
     handed_out: Arc<AtomicU64>,
 }
 
 impl WaitingRoom {
+    pub fn new(lease_ms: i64) -> WaitingRoom {
+        WaitingRoom {
+            inner: Default::default(),
+            lease_ms,
+            handed_out: Default::default(),
+        }
+    }
+
     /// Parks `ask`; the receiver gets a lease if a generation write hands one
     /// out to it, `None` if the write took it but had nothing for it.
     pub fn wait(&self, ask: LeaseAsk) -> (Ticket, oneshot::Receiver<Option<Lease>>) {
@@ -106,6 +116,7 @@ impl WaitingRoom {
             }
         }
         let mut taken = Taken {
+            lease_ms: self.lease_ms,
             counter: Some(self.handed_out.clone()),
             ..Taken::default()
         };
@@ -133,12 +144,17 @@ impl WaitingRoom {
 pub struct Taken {
     asks: Vec<LeaseAsk>,
     replies: Vec<oneshot::Sender<Option<Lease>>>,
+    lease_ms: i64,
     counter: Option<Arc<AtomicU64>>,
 }
 
 impl Taken {
-    pub fn asks(&self) -> &[LeaseAsk] {
-        &self.asks
+    /// What the store is to lease the new generation to.
+    pub fn handout(&self) -> Handout<'_> {
+        Handout {
+            asks: &self.asks,
+            lease_ms: self.lease_ms,
+        }
     }
 
     /// Hands each request its answer (`leases` in ask order, as the store
@@ -175,7 +191,7 @@ mod tests {
 
     #[test]
     fn takes_fitting_asks_oldest_first_up_to_the_generation() {
-        let room = WaitingRoom::default();
+        let room = WaitingRoom::new(60_000);
         let team = TeamId::new_random();
         let other = TeamId::new_random();
         let (a, _ra) = room.wait(ask(None, 4, "zdt1"));
@@ -186,7 +202,8 @@ mod tests {
         let (f, rf) = room.wait(ask(None, 4, "zdt1"));
         drop(rf);
         let taken = room.take_for(team, "zdt1", 6);
-        assert_eq!(taken.asks().len(), 2, "4 + 4 cover 6 candidates");
+        assert_eq!(taken.handout().asks.len(), 2, "4 + 4 cover 6 candidates");
+        assert_eq!(taken.handout().lease_ms, 60_000);
         assert!(!room.leave(a) && !room.leave(d), "taken");
         assert!(room.leave(e), "still waiting");
         assert!(!room.leave(f), "gone: its request went away");
@@ -195,14 +212,14 @@ mod tests {
 
     #[tokio::test]
     async fn answers_reach_the_requests_and_a_dropped_take_says_nothing() {
-        let room = WaitingRoom::default();
+        let room = WaitingRoom::new(60_000);
         let team = TeamId::new_random();
         let (_, first) = room.wait(ask(None, 1, "zdt1"));
         let (_, second) = room.wait(ask(None, 1, "zdt1"));
         let taken = room.take_for(team, "zdt1", 10);
         let lease = Lease {
             id: apex_store::LeaseId::new_random(),
-            worker_id: taken.asks()[0].worker,
+            worker_id: taken.handout().asks[0].worker,
             expires_at: 1,
             items: Vec::new(),
         };
