@@ -27,9 +27,17 @@
 //! all 1000 wake at once. The latency of a grant is the time from the moment
 //! the generation's work became available (taken as the first grant of that
 //! generation any worker saw) — or from the request, if it came later — to
-//! the arrival of this worker's grant (its headers: the client's own parsing
-//! of the body, on the same two cores, is not the coordinator's latency). Reported: p50, p99 and max over all grants of all
-//! generations, and the number of requests that found nothing.
+//! the arrival of this worker's grant (its headers). The simulated workers
+//! stand in for machines of their own but share the coordinator's two
+//! cores, so each one lets the others see their answers (one
+//! `yield_now`) before it parses its batch. `APEX_BENCH_EVAL_MS` makes each
+//! worker take that long over a batch before reporting (default 0: at once).
+//! Reported: p50, p99 and max over all grants of all generations, each
+//! generation's own percentiles, and the number of requests that found
+//! nothing. `APEX_BENCH_TRACE=1` also prints when each generation's first
+//! grant arrived (CLOCK_MONOTONIC, as `perf record -k CLOCK_MONOTONIC`).
+//!
+//! The process allocates with mimalloc, as the `apex` binary does.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -42,6 +50,10 @@ use apex_proto::{
 };
 use serde_json::json;
 use tokio::sync::watch;
+
+/// As in the `apex` binary (`crates/apex/src/main.rs`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const ADMIN: &str = "bench-admin-token-0123456789";
 
@@ -287,6 +299,10 @@ impl Client {
             .await
             .expect("lease");
         let answered = Instant::now();
+        // The simulated workers stand in for machines of their own: let
+        // every other worker whose answer has arrived see it too before
+        // this one parses its batch on the shared cores.
+        tokio::task::yield_now().await;
         match r.status() {
             reqwest::StatusCode::OK => (Some(r.json().await.expect("grant")), answered),
             reqwest::StatusCode::NO_CONTENT => (None, answered),
@@ -530,7 +546,7 @@ fn long_poll(engine: Engine) {
         })
         .collect();
     // Per generation, to see which herd is slow.
-    for generation in 0..first.len() {
+    for (generation, first_at) in first.iter().enumerate() {
         let mut of: Vec<f64> = latencies
             .iter()
             .filter(|(g, _)| *g == generation)
@@ -541,11 +557,18 @@ fn long_poll(engine: Engine) {
         }
         of.sort_by(f64::total_cmp);
         println!(
-            "  generation {generation}: {} grants, p50 {:.1} ms, max {:.1} ms",
+            "  generation {generation}: {} grants, p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, \
+             max {:.1} ms",
             of.len(),
             of[of.len() / 2],
+            of[of.len() * 9 / 10],
+            of[of.len() * 99 / 100],
             of[of.len() - 1]
         );
+        if std::env::var("APEX_BENCH_TRACE").is_ok() {
+            // CLOCK_MONOTONIC: compare with `perf record -k CLOCK_MONOTONIC`.
+            println!("    first grant at {first_at:?}");
+        }
     }
     let mut latencies_ms: Vec<f64> = latencies.into_iter().map(|(_, ms)| ms).collect();
     latencies_ms.sort_by(f64::total_cmp);

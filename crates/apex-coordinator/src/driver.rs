@@ -277,6 +277,35 @@ pub async fn advance_job(
     }
 }
 
+/// The lowest value of each of the `m` objectives over the feasible members
+/// of the optimiser's population (elitist: the best found so far), of two
+/// different solutions possibly; empty when none is feasible or a lowest
+/// value is not finite (the store keeps finite numbers only).
+pub fn best_objectives(optimiser: &Nsga2, m: usize) -> Vec<f64> {
+    let feasible: Vec<&[f64]> = optimiser
+        .population()
+        .iter()
+        .filter(|i| i.is_feasible())
+        .map(|i| i.objectives())
+        .collect();
+    if feasible.is_empty() {
+        return Vec::new();
+    }
+    let best: Vec<f64> = (0..m)
+        .map(|k| {
+            feasible
+                .iter()
+                .filter_map(|o| o.get(k).copied())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    if best.iter().all(|v| v.is_finite()) {
+        best
+    } else {
+        Vec::new()
+    }
+}
+
 /// The history row of the generation just told: hypervolume of the feasible
 /// front against the problem's reference point, feasible share, the front.
 pub fn generation_stats(problem: &dyn apex_opt::Problem, optimiser: &Nsga2) -> GenerationStats {
@@ -344,6 +373,7 @@ pub fn generation_stats(problem: &dyn apex_opt::Problem, optimiser: &Nsga2) -> G
         evaluations: i64::try_from(optimiser.evaluations()).unwrap_or(i64::MAX),
         hypervolume,
         feasible_share,
+        best_objectives: best_objectives(optimiser, m),
         front: serde_json::to_value(points).unwrap_or(Value::Array(Vec::new())),
     }
 }

@@ -507,7 +507,7 @@ pub async fn lease(
         tokio::pin!(notified);
         notified.as_mut().enable();
         if let Some(lease) = state.leases.lease(ask.clone()).await? {
-            return grant_of(lease);
+            return grant_of(lease, None);
         }
         let now = Instant::now();
         if now >= deadline || *state.shutdown.borrow() {
@@ -520,8 +520,8 @@ pub async fn lease(
         let nap = (deadline - now).min(Duration::from_millis(500));
         tokio::select! {
             answer = &mut handed => {
-                if let Ok(Some(lease)) = answer {
-                    return grant_of(lease);
+                if let Ok(Some(handed)) = answer {
+                    return grant_of(handed.lease, Some(handed.delivery));
                 }
                 // Taken but nothing left for it: look again.
                 continue;
@@ -533,8 +533,8 @@ pub async fn lease(
         if !state.driver.waiting.leave(ticket) {
             // A generation write took this request just now: its answer
             // comes (a lease, or nothing), and no second look may run first.
-            if let Ok(Some(lease)) = handed.await {
-                return grant_of(lease);
+            if let Ok(Some(handed)) = handed.await {
+                return grant_of(handed.lease, Some(handed.delivery));
             }
         }
     }
@@ -547,7 +547,13 @@ pub async fn lease(
 /// of thousands of vectors, so this is the coordinator's part of a herd's
 /// latency. The field names are those of `LeaseGrant` and `LeaseItem`; the
 /// API tests read grants back as a `LeaseGrant`.
-fn grant_of(lease: apex_store::Lease) -> ApiResult<Response> {
+///
+/// A grant handed out by a generation write keeps its `delivery` in the
+/// body until the body is sent (reports wait for that: see `waiting.rs`).
+fn grant_of(
+    lease: apex_store::Lease,
+    delivery: Option<crate::waiting::Delivery>,
+) -> ApiResult<Response> {
     use std::fmt::Write as _;
     let mut problems: Vec<(JobId, String)> = Vec::new();
     let size: usize = lease.items.iter().map(|c| c.x_json.len() + 128).sum();
@@ -584,9 +590,39 @@ fn grant_of(lease: apex_store::Lease) -> ApiResult<Response> {
     body.push_str("]}");
     Ok((
         [(axum::http::header::CONTENT_TYPE, "application/json")],
-        body,
+        axum::body::Body::new(GrantBody {
+            data: Some(body.into()),
+            _delivery: delivery,
+        }),
     )
         .into_response())
+}
+
+/// A grant's body: one chunk, and the grant's [`crate::waiting::Delivery`],
+/// dropped with the body once the server has sent it.
+struct GrantBody {
+    data: Option<axum::body::Bytes>,
+    _delivery: Option<crate::waiting::Delivery>,
+}
+
+impl http_body::Body for GrantBody {
+    type Data = axum::body::Bytes;
+    type Error = std::convert::Infallible;
+
+    fn poll_frame(
+        mut self: std::pin::Pin<&mut Self>,
+        _: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Result<http_body::Frame<Self::Data>, Self::Error>>> {
+        std::task::Poll::Ready(self.data.take().map(|d| Ok(http_body::Frame::data(d))))
+    }
+
+    fn is_end_stream(&self) -> bool {
+        self.data.is_none()
+    }
+
+    fn size_hint(&self) -> http_body::SizeHint {
+        http_body::SizeHint::with_exact(self.data.as_ref().map_or(0, |d| d.len() as u64))
+    }
 }
 
 pub async fn heartbeat(

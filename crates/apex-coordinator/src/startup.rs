@@ -80,7 +80,13 @@ pub fn router(state: AppState) -> Router {
         )
         .route("/workers/{id}/lease", post(routes::lease))
         .route("/workers/{id}/heartbeat", post(routes::heartbeat))
-        .route("/leases/{id}/report", post(routes::report))
+        .route(
+            "/leases/{id}/report",
+            post(routes::report).route_layer(axum::middleware::from_fn_with_state(
+                state.clone(),
+                grants_first,
+            )),
+        )
         .route("/leases/{id}/release", post(routes::release))
         .route("/tokens", post(routes::create_token))
         .layer(axum::middleware::from_fn(run_to_completion));
@@ -113,6 +119,22 @@ async fn run_to_completion(
         Ok(response) => response,
         Err(e) => crate::ApiError::internal(&e).into_response(),
     }
+}
+
+/// Holds a report back, before its body is read, while grants that a
+/// generation write handed out are still being sent (see `waiting.rs`):
+/// the herd gets its work first.
+async fn grants_first(
+    axum::extract::State(state): axum::extract::State<AppState>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    state
+        .driver
+        .waiting
+        .grants_first(crate::waiting::GRANTS_FIRST_MAX)
+        .await;
+    next.run(request).await
 }
 
 /// A bound, not yet running coordinator.

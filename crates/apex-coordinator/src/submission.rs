@@ -275,16 +275,21 @@ pub fn budget_of(job: &Job) -> Result<Budget, ApiError> {
 }
 
 /// The lowest value of each objective over the feasible members of the
-/// optimiser's population (elitist: they are the best found so far). Read off
-/// the job's stored state, so the jobs list needs no history query; a state
-/// that does not parse (or an empty population) gives an empty list.
+/// optimiser's population, as the job's last advance stored it
+/// ([`apex_store::GenerationStats::best_objectives`]); empty before the
+/// first advance.
 ///
-/// The state is megabytes for a large population and changes only when the
-/// job's `version` does (each advance), so the answer is kept per (job,
-/// version): a dashboard polling a running job, or a jobs list, reads and
-/// parses each state once (job reads leave the state out; it is loaded here
-/// on a miss).
+/// A job last advanced by a store older than that column has none stored:
+/// its answer is read off the job's optimiser state instead, which is
+/// megabytes for a large population and is therefore parsed once per (job,
+/// version) and kept.
 pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
+    if let Some(best) = &job.best_objectives {
+        return best.clone();
+    }
+    if job.generation == 0 && job.status != apex_store::JobStatus::Completed {
+        return Vec::new();
+    }
     type Cache = std::sync::Mutex<std::collections::HashMap<(apex_store::JobId, i64), Vec<f64>>>;
     static CACHE: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
@@ -302,8 +307,15 @@ pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
         return Vec::new();
     };
     let key = (loaded.id, loaded.version);
-    let Ok(best) =
-        tokio::task::spawn_blocking(move || best_objectives_of_state(&loaded, n_objectives)).await
+    let Ok(best) = tokio::task::spawn_blocking(move || {
+        loaded
+            .state
+            .as_deref()
+            .and_then(|s| serde_json::from_str::<apex_opt::Nsga2>(s).ok())
+            .map(|optimiser| crate::driver::best_objectives(&optimiser, n_objectives))
+            .unwrap_or_default()
+    })
+    .await
     else {
         return Vec::new();
     };
@@ -315,33 +327,6 @@ pub async fn best_objectives(store: &apex_store::Store, job: &Job) -> Vec<f64> {
         c.insert(key, best.clone());
     }
     best
-}
-
-fn best_objectives_of_state(job: &Job, n_objectives: usize) -> Vec<f64> {
-    let Some(Ok(optimiser)) = job
-        .state
-        .as_deref()
-        .map(serde_json::from_str::<apex_opt::Nsga2>)
-    else {
-        return Vec::new();
-    };
-    let feasible: Vec<&[f64]> = optimiser
-        .population()
-        .iter()
-        .filter(|i| i.is_feasible())
-        .map(|i| i.objectives())
-        .collect();
-    if feasible.is_empty() {
-        return Vec::new();
-    }
-    (0..n_objectives)
-        .map(|k| {
-            feasible
-                .iter()
-                .filter_map(|o| o.get(k).copied())
-                .fold(f64::INFINITY, f64::min)
-        })
-        .collect()
 }
 
 /// A job as the API shows it; `best_objectives` from [`best_objectives`].

@@ -24,13 +24,61 @@
 //! The `Notify` the driver pokes stays the safety net for work that does not
 //! come from a generation write here: leases expiring, jobs resumed, another
 //! coordinator's generations.
+//!
+//! **Grants first.** Each lease a write hands out carries a [`Delivery`]
+//! that lives in its response body until the body has been sent. While any
+//! is in flight, reports wait ([`WaitingRoom::grants_first`], at most
+//! [`GRANTS_FIRST_MAX`]): a herd's workers that got their batch early would
+//! otherwise report at once and make the coordinator parse and store their
+//! results while the rest of the herd still waits for its batch. On two
+//! cores the grants of a 1000-worker herd then reach every worker in about
+//! half the time (`docs/service-performance.md`); a report waits a few tens
+//! of milliseconds, once per generation.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use apex_store::{Handout, Lease, LeaseAsk, TeamId};
-use tokio::sync::oneshot;
+use tokio::sync::{oneshot, Notify};
+
+/// The longest a report waits for a herd's grants to go out.
+pub const GRANTS_FIRST_MAX: Duration = Duration::from_millis(50);
+
+/// A lease handed to a parked request, and its place among the grants in
+/// flight.
+pub struct Handed {
+    pub lease: Lease,
+    pub delivery: Delivery,
+}
+
+/// Grants handed out and not yet sent in full.
+#[derive(Default)]
+struct InFlight {
+    count: AtomicUsize,
+    /// Woken when `count` drops to zero.
+    all_sent: Notify,
+}
+
+/// One grant in flight: dropped once its response has been sent (it lives
+/// in the response body), or when the request went away.
+pub struct Delivery(Arc<InFlight>);
+
+impl Delivery {
+    fn start(in_flight: &Arc<InFlight>) -> Delivery {
+        in_flight.count.fetch_add(1, Ordering::AcqRel);
+        Delivery(in_flight.clone())
+    }
+}
+
+impl Drop for Delivery {
+    fn drop(&mut self) {
+        if self.0.count.fetch_sub(1, Ordering::AcqRel) == 1 {
+            self.0.all_sent.notify_waiters();
+        }
+    }
+}
 
 /// Where a waiting request is found again.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -38,7 +86,7 @@ pub struct Ticket(u64);
 
 struct Waiter {
     ask: LeaseAsk,
-    reply: oneshot::Sender<Option<Lease>>,
+    reply: oneshot::Sender<Option<Handed>>,
 }
 
 #[derive(Default)]
@@ -56,6 +104,7 @@ pub struct WaitingRoom {
     lease_ms: i64,
     /// Leases handed out so far (`apex_leases_handed_out_total`).
     handed_out: Arc<AtomicU64>,
+    in_flight: Arc<InFlight>,
 }
 
 impl WaitingRoom {
@@ -64,12 +113,13 @@ impl WaitingRoom {
             inner: Default::default(),
             lease_ms,
             handed_out: Default::default(),
+            in_flight: Default::default(),
         }
     }
 
     /// Parks `ask`; the receiver gets a lease if a generation write hands one
     /// out to it, `None` if the write took it but had nothing for it.
-    pub fn wait(&self, ask: LeaseAsk) -> (Ticket, oneshot::Receiver<Option<Lease>>) {
+    pub fn wait(&self, ask: LeaseAsk) -> (Ticket, oneshot::Receiver<Option<Handed>>) {
         let (reply, answer) = oneshot::channel();
         let mut room = self.lock();
         let ticket = Ticket(room.next);
@@ -98,6 +148,30 @@ impl WaitingRoom {
         self.handed_out.load(Ordering::Relaxed)
     }
 
+    /// Grants handed out whose response has not been sent yet.
+    pub fn grants_in_flight(&self) -> usize {
+        self.in_flight.count.load(Ordering::Acquire)
+    }
+
+    /// Returns once every grant handed out so far has been sent, or after
+    /// `max`: what a report waits for before it is read (see the module
+    /// docs).
+    pub async fn grants_first(&self, max: Duration) {
+        let deadline = tokio::time::Instant::now() + max;
+        loop {
+            let all_sent = self.in_flight.all_sent.notified();
+            tokio::pin!(all_sent);
+            all_sent.as_mut().enable();
+            if self.grants_in_flight() == 0 {
+                return;
+            }
+            tokio::select! {
+                _ = all_sent => {}
+                _ = tokio::time::sleep_until(deadline) => return,
+            }
+        }
+    }
+
     /// Takes, oldest first, the parked asks that a job of `team` and
     /// `problem` can serve, until they ask for `candidates` in all. Asks whose
     /// request has gone away are dropped on the way.
@@ -118,6 +192,7 @@ impl WaitingRoom {
         let mut taken = Taken {
             lease_ms: self.lease_ms,
             counter: Some(self.handed_out.clone()),
+            in_flight: self.in_flight.clone(),
             ..Taken::default()
         };
         for ticket in tickets {
@@ -143,9 +218,12 @@ impl WaitingRoom {
 #[derive(Default)]
 pub struct Taken {
     asks: Vec<LeaseAsk>,
-    replies: Vec<oneshot::Sender<Option<Lease>>>,
+    replies: Vec<oneshot::Sender<Option<Handed>>>,
     lease_ms: i64,
+    /// The room's count of leases handed out.
     counter: Option<Arc<AtomicU64>>,
+    /// The room's grants in flight.
+    in_flight: Arc<InFlight>,
 }
 
 impl Taken {
@@ -163,11 +241,15 @@ impl Taken {
         let mut leases = leases.into_iter();
         let mut handed = 0;
         for reply in self.replies {
-            let lease = leases.next().flatten();
-            handed += u64::from(lease.is_some());
+            let answer = leases.next().flatten().map(|lease| Handed {
+                lease,
+                delivery: Delivery::start(&self.in_flight),
+            });
+            handed += u64::from(answer.is_some());
             // The request may have gone in the meantime; its lease then
-            // expires like any other unreported one.
-            let _ = reply.send(lease);
+            // expires like any other unreported one (and its delivery ends
+            // with the unsent answer).
+            let _ = reply.send(answer);
         }
         if let Some(counter) = self.counter {
             counter.fetch_add(handed, Ordering::Relaxed);
@@ -225,11 +307,65 @@ mod tests {
         };
         taken.answer(vec![Some(lease.clone())]);
         assert_eq!(room.handed_out(), 1);
-        assert_eq!(first.await.unwrap(), Some(lease));
-        assert_eq!(second.await.unwrap(), None, "more asks than leases");
+        let handed = first.await.unwrap().expect("a lease");
+        assert_eq!(handed.lease, lease);
+        assert!(second.await.unwrap().is_none(), "more asks than leases");
 
         let (_, third) = room.wait(ask(None, 1, "zdt1"));
         drop(room.take_for(team, "zdt1", 10));
         assert!(third.await.is_err(), "the write failed: look again");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn reports_wait_until_the_grants_are_sent_or_the_limit() {
+        let room = WaitingRoom::new(60_000);
+        let team = TeamId::new_random();
+        let (_, first) = room.wait(ask(None, 1, "zdt1"));
+        let (_, gone) = room.wait(ask(None, 1, "zdt1"));
+        drop(gone);
+        let (_, second) = room.wait(ask(None, 1, "zdt1"));
+        let taken = room.take_for(team, "zdt1", 10);
+        assert_eq!(taken.handout().asks.len(), 2, "the closed one is dropped");
+        let lease = |worker| Lease {
+            id: apex_store::LeaseId::new_random(),
+            worker_id: worker,
+            expires_at: 1,
+            items: Vec::new(),
+        };
+        let workers: Vec<_> = taken.handout().asks.iter().map(|a| a.worker).collect();
+        taken.answer(workers.into_iter().map(|w| Some(lease(w))).collect());
+        assert_eq!(room.grants_in_flight(), 2);
+        let first = first.await.unwrap().expect("a lease");
+        drop(second);
+        assert_eq!(
+            room.grants_in_flight(),
+            1,
+            "an unreceived grant is not in flight"
+        );
+
+        // A report waits while a grant is in flight, and goes on once it is sent.
+        let start = tokio::time::Instant::now();
+        let waiting = tokio::spawn({
+            let room = room.clone();
+            async move { room.grants_first(GRANTS_FIRST_MAX).await }
+        });
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        assert!(!waiting.is_finished());
+        drop(first);
+        waiting.await.unwrap();
+        assert_eq!(start.elapsed(), Duration::from_millis(5));
+        assert_eq!(room.grants_in_flight(), 0);
+
+        // With nothing in flight it goes on at once; a grant never sent holds
+        // it back no longer than the limit.
+        room.grants_first(GRANTS_FIRST_MAX).await;
+        assert_eq!(start.elapsed(), Duration::from_millis(5));
+        let (_, third) = room.wait(ask(None, 1, "zdt1"));
+        let taken = room.take_for(team, "zdt1", 1);
+        let worker = taken.handout().asks[0].worker;
+        taken.answer(vec![Some(lease(worker))]);
+        let _held = third.await.unwrap();
+        room.grants_first(GRANTS_FIRST_MAX).await;
+        assert_eq!(start.elapsed(), Duration::from_millis(5) + GRANTS_FIRST_MAX);
     }
 }

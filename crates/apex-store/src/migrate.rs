@@ -31,6 +31,11 @@ pub(crate) const SQLITE: Embedded = &[
         "front size",
         include_str!("../../../migrations/sqlite/0003_front_size.sql"),
     ),
+    (
+        4,
+        "best objectives",
+        include_str!("../../../migrations/sqlite/0004_best_objectives.sql"),
+    ),
 ];
 
 pub(crate) const POSTGRES: Embedded = &[
@@ -53,6 +58,11 @@ pub(crate) const POSTGRES: Embedded = &[
         4,
         "uncompressed blobs",
         include_str!("../../../migrations/postgres/0004_uncompressed_blobs.sql"),
+    ),
+    (
+        5,
+        "best objectives",
+        include_str!("../../../migrations/postgres/0005_best_objectives.sql"),
     ),
 ];
 

@@ -35,8 +35,8 @@ fn id<T: From<Uuid>>(column: &str, text: &str) -> Result<T> {
 }
 
 const JOB_COLUMNS: &str = "id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-     seed, budget, status, generation, evaluations, cache_hits, hypervolume, version, \
-     failure_reason, created_at, updated_at";
+     seed, budget, status, generation, evaluations, cache_hits, hypervolume, best_objectives, \
+     version, failure_reason, created_at, updated_at";
 
 const SUMMARY_COLUMNS: &str = "id, team_id, name, problem, status, generation, evaluations, \
      cache_hits, hypervolume, version, failure_reason, created_at, updated_at";
@@ -48,6 +48,7 @@ struct JobRow {
     algorithm: String,
     seed: i64,
     budget: String,
+    best_objectives: Option<String>,
     state: Option<String>,
 }
 
@@ -96,6 +97,7 @@ impl<'r> FromRow<'r, SqliteRow> for JobRow {
             algorithm: row.try_get("algorithm")?,
             seed: row.try_get("seed")?,
             budget: row.try_get("budget")?,
+            best_objectives: row.try_get("best_objectives")?,
             state: row.try_get("state")?,
         })
     }
@@ -140,6 +142,11 @@ impl JobRow {
             evaluations: s.evaluations,
             cache_hits: s.cache_hits,
             hypervolume: s.hypervolume,
+            best_objectives: self
+                .best_objectives
+                .as_deref()
+                .map(validate::parse_objectives)
+                .transpose()?,
             version: s.version,
             failure_reason: s.failure_reason,
             created_at: s.created_at,
@@ -719,7 +726,7 @@ impl SqliteStore {
         };
         let swapped = sqlx::query(
             "UPDATE jobs SET generation = ?1, version = version + 1, status = ?2, \
-             hypervolume = ?3, updated_at = ?4 \
+             hypervolume = ?3, updated_at = ?4, best_objectives = ?8 \
              WHERE id = ?5 AND version = ?6 AND generation = ?7",
         )
         .bind(next_generation)
@@ -729,6 +736,7 @@ impl SqliteStore {
         .bind(job.to_string())
         .bind(version)
         .bind(generation)
+        .bind(&encoded.best_objectives)
         .execute(&mut *tx)
         .await?;
         if swapped.rows_affected() != 1 {

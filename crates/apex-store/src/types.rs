@@ -291,6 +291,11 @@ pub struct Job {
     /// Of `evaluations`, how many came from the evaluation cache.
     pub cache_hits: i64,
     pub hypervolume: Option<f64>,
+    /// The lowest value of each objective over the feasible population, as
+    /// the last advance stored it ([`GenerationStats::best_objectives`]);
+    /// `None` before the first advance, and for jobs last advanced by a
+    /// store older than migration 0005 (sqlite 0004).
+    pub best_objectives: Option<Vec<f64>>,
     /// Bumped by every `advance_generation`: the compare-and-swap token.
     pub version: i64,
     pub failure_reason: Option<String>,
@@ -457,6 +462,10 @@ pub struct GenerationStats {
     pub hypervolume: Option<f64>,
     /// Share of feasible individuals in the population, in [0, 1].
     pub feasible_share: f64,
+    /// The lowest value of each objective over the feasible members of the
+    /// population (empty when none is feasible). Kept on the job row, so
+    /// that a job view never has to read the optimiser state for it.
+    pub best_objectives: Vec<f64>,
     /// The Pareto front after this generation (opaque to the store).
     pub front: Value,
 }

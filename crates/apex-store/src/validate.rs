@@ -66,6 +66,15 @@ pub(crate) fn parse_json(column: &str, text: &str) -> Result<Value> {
         .map_err(|e| StoreError::Corrupt(format!("column {column} is not JSON: {e}")))
 }
 
+/// The `jobs.best_objectives` column: a JSON array of numbers.
+pub(crate) fn parse_objectives(text: &str) -> Result<Vec<f64>> {
+    serde_json::from_str(text).map_err(|e| {
+        StoreError::Corrupt(format!(
+            "column best_objectives is not an array of numbers: {e}"
+        ))
+    })
+}
+
 pub(crate) fn lease_request(max_n: usize, lease_ms: i64) -> Result<()> {
     if max_n > MAX_BATCH {
         return Err(StoreError::InvalidInput(format!(
@@ -144,6 +153,7 @@ pub(crate) fn created_job(id: JobId, team: TeamId, job: &NewJob, hash: String, n
         evaluations: 0,
         cache_hits: 0,
         hypervolume: None,
+        best_objectives: None,
         version: 0,
         failure_reason: None,
         created_at: now,
@@ -228,6 +238,8 @@ pub(crate) struct EncodedAdvance<'a> {
     pub front: String,
     /// Points of the front (an array; anything else counts 0).
     pub front_size: i64,
+    /// JSON array of the best objectives (finite numbers).
+    pub best_objectives: String,
     /// Checked, encoded once the job's problem hash is read.
     pub candidates: &'a [NewCandidate],
     pub complete: bool,
@@ -246,6 +258,9 @@ pub(crate) fn advance(advance: &Advance) -> Result<EncodedAdvance<'_>> {
     }
     if stats.evaluations < 0 {
         return Err(StoreError::InvalidInput("evaluations is negative".into()));
+    }
+    for &v in &stats.best_objectives {
+        finite("best objective", v)?;
     }
     if advance.expected_generation == i64::MAX {
         return Err(StoreError::InvalidInput("generation overflow".into()));
@@ -270,6 +285,8 @@ pub(crate) fn advance(advance: &Advance) -> Result<EncodedAdvance<'_>> {
             .front
             .as_array()
             .map_or(0, |a| i64::try_from(a.len()).unwrap_or(i64::MAX)),
+        best_objectives: serde_json::to_string(&stats.best_objectives)
+            .unwrap_or_else(|_| "[]".to_owned()),
         candidates,
         complete,
     })

@@ -23,6 +23,15 @@ use clap::{Parser, Subcommand};
 
 use cli_error::CliError;
 
+/// mimalloc instead of the system allocator. A coordinator answering a
+/// herd of 1000 long-polling workers allocates and frees on every runtime
+/// thread at once; with glibc's malloc the threads queued on its arena locks
+/// and a herd's grants took about twice as long to go out on two cores
+/// (`docs/service-performance.md`). The simulator and the optimiser do not
+/// depend on the allocator: their results are the same bit for bit.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "apex",

@@ -84,6 +84,23 @@ impl TestDb {
         }
     }
 
+    /// Runs one statement on the database behind the coordinator's back.
+    pub async fn execute(&self, sql: &str) {
+        if self.pg.is_some() {
+            let mut conn = sqlx::PgConnection::connect(&self.url)
+                .await
+                .expect("connect");
+            sqlx::query(sql).execute(&mut conn).await.expect(sql);
+            let _ = conn.close().await;
+        } else {
+            let mut conn = sqlx::SqliteConnection::connect(&self.url)
+                .await
+                .expect("connect");
+            sqlx::query(sql).execute(&mut conn).await.expect(sql);
+            let _ = conn.close().await;
+        }
+    }
+
     /// Drops a PostgreSQL test database (SQLite's folder goes with `self`).
     pub async fn drop_db(self) {
         if let Some((admin_url, name)) = &self.pg {

@@ -133,6 +133,15 @@ async fn zdt1_matches_local(db: &TestDb) {
     let local = local_front();
     assert!(local.len() >= 3, "a real front: {local:?}");
     assert_eq!(api_front(&front), local);
+    // The best of each objective (ZDT1 has no constraints): the front's.
+    let lowest = |k: usize| local.iter().map(|p| p.1[k]).fold(f64::INFINITY, f64::min);
+    assert_eq!(view.best_objectives, [lowest(0), lowest(1)]);
+    // A job last advanced before the column existed has it from its state.
+    db.execute("UPDATE jobs SET best_objectives = NULL").await;
+    assert_eq!(
+        app.job(ADMIN_TOKEN, job.id).await.best_objectives,
+        view.best_objectives
+    );
     // History: one row per generation, initial included.
     let history: Vec<apex_proto::GenerationView> = app
         .client

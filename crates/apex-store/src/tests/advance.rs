@@ -63,6 +63,7 @@ async fn concurrent_advances_succeed_exactly_once() {
             Some("state after generation 0")
         );
         assert_eq!(j.hypervolume, Some(0.75));
+        assert_eq!(j.best_objectives, Some(vec![1.0, 1.0]));
         assert_eq!(j.status, JobStatus::Running);
 
         // A late retry with the old version is a conflict, and changes nothing.
@@ -99,6 +100,13 @@ async fn advance_checks_completeness_records_history_and_completes() {
             s.advance_generation(job, &nan, T0).await,
             Err(E::InvalidInput(_))
         ));
+        let mut infinite = advance_to_next(0, 0, 10);
+        infinite.stats.best_objectives = vec![0.5, f64::INFINITY];
+        assert!(matches!(
+            s.advance_generation(job, &infinite, T0).await,
+            Err(E::InvalidInput(_))
+        ));
+        assert_eq!(s.get_job(r.team, job).await.unwrap().best_objectives, None);
 
         // Resolve generation 0 without workers.
         for id in 0..3 {
@@ -137,11 +145,13 @@ async fn advance_checks_completeness_records_history_and_completes() {
         last.to = AdvanceTo::Complete;
         last.stats.front = json!([[0.5, 0.5]]);
         last.stats.hypervolume = None;
+        last.stats.best_objectives = Vec::new();
         let out = s.advance_generation(job, &last, T0 + 6).await.unwrap();
         assert_eq!((out.version, out.generation), (2, 1));
         let j = s.get_job(r.team, job).await.unwrap();
         assert_eq!(j.status, JobStatus::Completed);
         assert_eq!(j.hypervolume, None);
+        assert_eq!(j.best_objectives, Some(Vec::new()), "none feasible");
 
         let history = s.history(r.team, job).await.unwrap();
         assert_eq!(history.len(), 2);

@@ -73,6 +73,7 @@ async fn reported_results_fill_the_cache_and_answer_later_candidates() {
                 evaluations: 3,
                 hypervolume: Some(1.0),
                 feasible_share: 1.0,
+                best_objectives: Vec::new(),
                 front: json!([]),
             },
             to: AdvanceTo::Next(vec![

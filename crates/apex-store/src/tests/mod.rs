@@ -259,6 +259,7 @@ pub(crate) fn advance_to_next(version: i64, generation: i64, first_id: u64) -> A
             evaluations: 4,
             hypervolume: Some(0.75),
             feasible_share: 0.5,
+            best_objectives: vec![1.0, 1.0],
             front: json!([[1.0, 2.0], [2.0, 1.0]]),
         },
         to: AdvanceTo::Next(candidates(first_id, 4)),

@@ -58,7 +58,12 @@ async fn check_upgraded(store: &Store) {
         (loaded.status, loaded.generation, loaded.version),
         (JobStatus::Running, 1, 1)
     );
-    assert_eq!(store.get_job(team, job).await.unwrap().name, "old");
+    let shown = store.get_job(team, job).await.unwrap();
+    assert_eq!(shown.name, "old");
+    assert_eq!(
+        shown.best_objectives, None,
+        "advanced before best objectives had a column: not known"
+    );
     let history = store.history_summary(team, job).await.unwrap();
     assert_eq!(history.len(), 1);
     assert_eq!(history[0].front_size, 2, "front sizes counted");
