@@ -16,10 +16,15 @@
 //! store's lease and report transactions, and the optimiser's generation
 //! advances.
 //!
-//! **throughput** — `CLIENTS` workers (default 4) each loop lease (batches of
+//! **throughput** — `APEX_BENCH_CLIENTS` workers each loop lease (batches of
 //! 100) → evaluate → report on one ZDT1 job of population 1000; the figure
 //! is evaluations leased *and* reported per second over the whole job,
-//! generation advances included.
+//! generation advances included. The default is as many workers as a
+//! generation has batches (population / batch, 10), so that a generation
+//! goes out in one round and the figure is what the coordinator sustains:
+//! with 4 workers (the default until 2026-12-15) a generation takes three
+//! rounds of lease and report round trips, and the figure is partly the
+//! workers' own waiting.
 //!
 //! **long-poll** — 1000 workers hold a long-poll lease request each on an
 //! empty queue; then a job of population 10 000 is submitted, so that every
@@ -363,7 +368,10 @@ fn throughput(engine: Engine) {
     let batch: u32 = env_or("APEX_BENCH_BATCH", 100);
     let population: usize = env_or("APEX_BENCH_POPULATION", 1000);
     let generations: u32 = env_or("APEX_BENCH_GENERATIONS", 40);
-    let clients: usize = env_or("APEX_BENCH_CLIENTS", 4);
+    let clients: usize = env_or(
+        "APEX_BENCH_CLIENTS",
+        population.div_ceil(batch.max(1) as usize).max(1),
+    );
     let rt = client_runtime();
     let Some(db) = rt.block_on(Database::open(engine)) else {
         return;

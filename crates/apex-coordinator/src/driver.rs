@@ -15,7 +15,10 @@
 //! safe: each may run step 3 for the same job, only one write succeeds, the
 //! others get `Conflict` and drop their work. Nothing here is kept in memory
 //! that the database does not also hold, so a restarted coordinator simply
-//! picks up where the old one stopped. Candidates whose decision vector is in
+//! picks up where the old one stopped. (The driver does keep the optimiser
+//! it last advanced each job with, see [`Optimisers`]: a copy of the state it
+//! wrote, used only while the job's `version` is still the one that write
+//! gave it.) Candidates whose decision vector is in
 //! the evaluation cache are answered by the store when the generation is
 //! written; a generation answered entirely from the cache is advanced again at
 //! once.
@@ -86,6 +89,40 @@ pub struct DriverHandles {
     pub waiting: WaitingRoom,
 }
 
+/// The optimiser of each job as this driver last wrote its state, by the
+/// job `version` that write produced. Parsing a state back is a fifth of an
+/// advance (tens of milliseconds at population 10 000); a job advanced by
+/// this driver last time is taken from here instead, and is the same bit for
+/// bit (the state round-trips exactly: the restart and two-coordinator tests
+/// compare fronts). Any other version (another coordinator advanced, the job
+/// was reset) reads the stored state as before.
+#[derive(Default)]
+pub struct Optimisers(HashMap<JobId, (i64, Nsga2)>);
+
+/// Jobs whose optimiser is kept at most (each is megabytes for a large
+/// population); beyond it an arbitrary one is dropped and read back from
+/// its state when needed.
+const KEPT_OPTIMISERS: usize = 32;
+
+impl Optimisers {
+    /// The job's optimiser if it was left at `version`.
+    fn take(&mut self, job: JobId, version: i64) -> Option<Nsga2> {
+        match self.0.remove(&job) {
+            Some((v, optimiser)) if v == version => Some(optimiser),
+            _ => None,
+        }
+    }
+
+    fn keep(&mut self, job: JobId, version: i64, optimiser: Nsga2) {
+        if self.0.len() >= KEPT_OPTIMISERS && !self.0.contains_key(&job) {
+            if let Some(other) = self.0.keys().next().copied() {
+                self.0.remove(&other);
+            }
+        }
+        self.0.insert(job, (version, optimiser));
+    }
+}
+
 /// Why a job could not be advanced (turned into a failed job).
 #[derive(Debug, thiserror::Error)]
 pub enum AdvanceError {
@@ -105,6 +142,7 @@ pub async fn run(
 ) {
     let mut interval = tokio::time::interval(tick);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut optimisers = Optimisers::default();
     loop {
         tokio::select! {
             _ = interval.tick() => {}
@@ -114,7 +152,7 @@ pub async fn run(
         if *shutdown.borrow() {
             break;
         }
-        if let Err(e) = step(&store, &problems, &handles).await {
+        if let Err(e) = step(&store, &problems, &handles, &mut optimisers).await {
             tracing::warn!(error = %e, "driver step failed; retrying at the next tick");
         }
     }
@@ -125,6 +163,7 @@ pub async fn step(
     store: &Store,
     problems: &ProblemCache,
     handles: &DriverHandles,
+    optimisers: &mut Optimisers,
 ) -> Result<(), StoreError> {
     let now = now_ms();
     if store.expire_leases(now).await? > 0 {
@@ -148,7 +187,7 @@ pub async fn step(
     for id in store.jobs_ready_to_advance().await? {
         // Advance as long as whole generations come from the cache.
         for _ in 0..1000 {
-            match advance_job(store, problems, handles, id).await {
+            match advance_job(store, problems, handles, optimisers, id).await {
                 Ok(Some(again)) => {
                     handles.work.notify_waiters();
                     if !again {
@@ -179,13 +218,21 @@ pub async fn advance_job(
     store: &Store,
     problems: &ProblemCache,
     handles: &DriverHandles,
+    optimisers: &mut Optimisers,
     id: JobId,
 ) -> Result<Option<bool>, AdvanceError> {
-    let job = store.load_job_with_state(id).await?;
+    let mut job = store.load_job(id).await?;
+    let kept = optimisers.take(id, job.version);
+    if kept.is_none() {
+        job = store.load_job_with_state(id).await?;
+    }
     if job.status != JobStatus::Running {
         return Ok(None);
     }
     let Some(results) = store.generation_results(id, job.generation).await? else {
+        if let Some(optimiser) = kept {
+            optimisers.keep(id, job.version, optimiser);
+        }
         return Ok(None);
     };
     let budget = budget_of(&job).map_err(|e| AdvanceError::Fatal(e.detail))?;
@@ -194,12 +241,18 @@ pub async fn advance_job(
         .await
         .map_err(AdvanceError::Fatal)?;
     let problem = built.problem();
-    let state = job
-        .state
-        .as_deref()
-        .ok_or_else(|| AdvanceError::Fatal("the job has no optimiser state".into()))?;
-    let mut optimiser: Nsga2 = serde_json::from_str(state)
-        .map_err(|e| AdvanceError::Fatal(format!("the optimiser state cannot be read: {e}")))?;
+    let mut optimiser: Nsga2 = match kept {
+        Some(optimiser) => optimiser,
+        None => {
+            let state = job
+                .state
+                .take()
+                .ok_or_else(|| AdvanceError::Fatal("the job has no optimiser state".into()))?;
+            serde_json::from_str(&state).map_err(|e| {
+                AdvanceError::Fatal(format!("the optimiser state cannot be read: {e}"))
+            })?
+        }
+    };
     let expected_generation = u32::try_from(job.generation)
         .map_err(|_| AdvanceError::Fatal("generation out of range".into()))?;
     if optimiser.generation() != expected_generation {
@@ -264,6 +317,9 @@ pub async fn advance_job(
     {
         Ok((outcome, leases)) => {
             waiting.answer(leases);
+            if !done {
+                optimisers.keep(id, outcome.version, optimiser);
+            }
             Ok(Some(outcome.generation_complete && !done))
         }
         // Another coordinator advanced it first, or the job was cancelled or

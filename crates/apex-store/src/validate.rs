@@ -107,13 +107,28 @@ pub(crate) fn candidates(
     candidates
         .iter()
         .map(|c| {
+            let x = to_json(&c.x);
+            let x_hash = if is_number_array(&c.x) {
+                // Its compact text is its canonical text (no keys to sort):
+                // hashed as written, not written a second time.
+                crate::hash::sha256_hex(x.as_bytes())
+            } else {
+                json_hash(&c.x)
+            };
             Ok(EncodedCandidate {
                 id: candidate_id(c.id)?,
-                x: to_json(&c.x),
-                cache_key: cache_key(problem_hash, &json_hash(&c.x)),
+                cache_key: cache_key(problem_hash, &x_hash),
+                x,
             })
         })
         .collect()
+}
+
+/// A flat array of numbers, as every decision vector is.
+fn is_number_array(value: &Value) -> bool {
+    value
+        .as_array()
+        .is_some_and(|items| items.iter().all(Value::is_number))
 }
 
 /// A job row as it is inserted.
@@ -586,5 +601,37 @@ mod share_tests {
         );
         let none = share_out::<i32>(&[(0, 2)], Vec::new());
         assert!(none.is_empty());
+    }
+}
+
+#[cfg(test)]
+mod cache_key_tests {
+    use serde_json::json;
+
+    use super::candidates;
+    use crate::hash::{cache_key, json_hash};
+    use crate::NewCandidate;
+
+    /// The shortcut for number arrays gives the keys the canonical hash
+    /// gives, so the cache of a database written before it still answers.
+    #[test]
+    fn number_arrays_keep_their_canonical_cache_key() {
+        let xs = [
+            json!([0.1, -0.0, 0.0, 1e-300, 1.7976931348623157e308, 3, -7, 0.5]),
+            json!([]),
+            json!([{"b": 1, "a": 2}, 0.25]),
+        ];
+        let new: Vec<NewCandidate> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| NewCandidate {
+                id: i as u64,
+                x: x.clone(),
+            })
+            .collect();
+        let encoded = candidates(&new, "problem-hash").unwrap();
+        for (x, e) in xs.iter().zip(&encoded) {
+            assert_eq!(e.cache_key, cache_key("problem-hash", &json_hash(x)), "{x}");
+        }
     }
 }
