@@ -9,7 +9,7 @@
 //! one commit. While one call runs, the next asks queue up and go together
 //! in the following one, so the batch grows with the load by itself.
 
-use apex_store::{Engine, Lease, LeaseAsk, ReportAsk, ReportOutcome, Store, StoreError};
+use apex_store::{Lease, LeaseAsk, ReportAsk, ReportOutcome, Store, StoreError};
 use tokio::sync::{mpsc, oneshot};
 
 /// Most asks served by one store call.
@@ -91,36 +91,28 @@ async fn run(store: Store, lease_ms: i64, mut rx: mpsc::UnboundedReceiver<(Lease
 
 type ReportReply = oneshot::Sender<Result<ReportOutcome, StoreError>>;
 
-/// The same for reports, on an engine with a single writer (SQLite): every
-/// report waiting at that moment goes into one write transaction
-/// ([`Store::report_many`], each report in a savepoint of its own). On
-/// PostgreSQL reports go straight to the store, side by side.
+/// The same for reports: every report waiting at that moment goes into one
+/// transaction ([`Store::report_many`]: the reports decided one by one, the
+/// accepted ones written with a statement per table). On SQLite that spares
+/// the single writer a transaction per report; on PostgreSQL it spares a
+/// herd's reports of one job from queueing, one commit after another, on
+/// the job row's lock.
 #[derive(Clone)]
 pub struct ReportDispatcher {
-    store: Store,
-    tx: Option<mpsc::UnboundedSender<(ReportAsk, ReportReply)>>,
+    tx: mpsc::UnboundedSender<(ReportAsk, ReportReply)>,
 }
 
 impl ReportDispatcher {
     pub fn start(store: Store) -> ReportDispatcher {
-        let tx = (store.engine() == Engine::Sqlite).then(|| {
-            let (tx, rx) = mpsc::unbounded_channel();
-            tokio::spawn(run_reports(store.clone(), rx));
-            tx
-        });
-        ReportDispatcher { store, tx }
+        let (tx, rx) = mpsc::unbounded_channel();
+        tokio::spawn(run_reports(store, rx));
+        ReportDispatcher { tx }
     }
 
     /// What [`Store::report`] would answer.
     pub async fn report(&self, ask: ReportAsk) -> Result<ReportOutcome, StoreError> {
-        let Some(tx) = &self.tx else {
-            return self
-                .store
-                .report(ask.lease, ask.worker, &ask.results, crate::now_ms())
-                .await;
-        };
         let (reply, answer) = oneshot::channel();
-        tx.send((ask, reply)).map_err(|_| stopped())?;
+        self.tx.send((ask, reply)).map_err(|_| stopped())?;
         answer.await.map_err(|_| stopped())?
     }
 }

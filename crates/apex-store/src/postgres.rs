@@ -2,7 +2,7 @@
 //! are read-then-written, `FOR UPDATE SKIP LOCKED` where coordinators compete
 //! for work, and arrays `UNNEST`ed so that a batch is one round trip.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap};
 use std::str::FromStr;
 
 use serde_json::Value;
@@ -1111,185 +1111,46 @@ impl PgStore {
     ) -> Result<ReportOutcome> {
         let encoded = validate::report(results)?;
         let mut tx = self.begin().await?;
-        // The lease row lock orders this report against expiry, release and a
-        // duplicate report of the same lease.
-        let row = match lease_row(&mut tx, lease).await? {
-            Some(r) if r.worker_id == worker => r,
-            _ => {
-                // Release the row lock now (see extend_lease).
-                tx.rollback().await?;
-                return Err(StoreError::LeaseNotHeld);
-            }
-        };
-        if row.is_live(now) {
-            let job_ids: Vec<Uuid> = encoded.iter().map(|e| e.job_id.0).collect();
-            let cids: Vec<i64> = encoded.iter().map(|e| e.candidate_id).collect();
-            let texts: Vec<&str> = encoded.iter().map(|e| e.result.as_str()).collect();
-            // Fenced write: only candidates still leased under this lease.
-            let done: Vec<(Uuid, i64, i64, Vec<u8>)> = sqlx::query_as(
-                "UPDATE candidates c SET status = 'done', result = v.result, done_at = $1 \
-                 FROM UNNEST($2::uuid[], $3::int8[], $4::text[]) AS v(job_id, candidate_id, result) \
-                 WHERE c.job_id = v.job_id AND c.candidate_id = v.candidate_id \
-                   AND c.lease_id = $5 AND c.status = 'leased' \
-                 RETURNING c.job_id, c.candidate_id, c.generation, c.cache_key",
-            )
-            .persistent(false)
-.bind(now)
-            .bind(&job_ids)
-            .bind(&cids)
-            .bind(&texts)
-            .bind(lease.0)
-            .fetch_all(&mut *tx)
-            .await?;
-            if done.len() == encoded.len() {
-                return self
-                    .finish_report(tx, lease, worker, &encoded, done, now)
-                    .await;
-            }
-        }
-        tx.rollback().await?;
-        let current = self.current_candidates(&encoded).await?;
-        Err(validate::refusal(lease, row.is_expired(now), &current))
+        let mut answers = report_batch_in(&mut tx, &[(lease, worker, &encoded)], now).await?;
+        tx.commit().await?;
+        answers.pop().unwrap_or(Err(StoreError::LeaseNotHeld))
     }
 
-    /// One transaction per report: PostgreSQL runs them side by side, and
-    /// the lease row lock orders each against expiry and duplicates.
+    /// Many reports in one transaction and a handful of statements (see
+    /// `report_batch_in`); answers in report order. A report that does not
+    /// validate is answered with its error and takes no part.
     pub(crate) async fn report_many(
         &self,
         reports: &[ReportAsk],
         now: i64,
     ) -> Result<Vec<Result<ReportOutcome>>> {
-        let mut answers = Vec::with_capacity(reports.len());
+        let mut answers: Vec<Option<Result<ReportOutcome>>> = Vec::with_capacity(reports.len());
+        let mut encoded = Vec::with_capacity(reports.len());
         for r in reports {
-            match self.report(r.lease, r.worker, &r.results, now).await {
-                Err(e @ StoreError::Database(_)) => return Err(e),
-                answer => answers.push(answer),
-            }
-        }
-        Ok(answers)
-    }
-
-    /// The bookkeeping of an accepted report, then commit.
-    async fn finish_report(
-        &self,
-        mut tx: Tx,
-        lease: LeaseId,
-        worker: WorkerId,
-        encoded: &[validate::EncodedResult],
-        done: Vec<(Uuid, i64, i64, Vec<u8>)>,
-        now: i64,
-    ) -> Result<ReportOutcome> {
-        let mut per_job: BTreeMap<Uuid, (i64, BTreeSet<i64>)> = BTreeMap::new();
-        for (job, _, generation, _) in &done {
-            let entry = per_job.entry(*job).or_default();
-            entry.0 += 1;
-            entry.1.insert(*generation);
-        }
-        let results: HashMap<(Uuid, i64), &str> = encoded
-            .iter()
-            .map(|e| ((e.job_id.0, e.candidate_id), e.result.as_str()))
-            .collect();
-        let mut keys = Vec::with_capacity(done.len());
-        let mut texts = Vec::with_capacity(done.len());
-        for (job, candidate, _, key) in &done {
-            let Some(r) = results.get(&(*job, *candidate)) else {
-                return Err(StoreError::Corrupt("reported candidate vanished".into()));
-            };
-            keys.push(key.as_slice());
-            texts.push(*r);
-        }
-        // Sorted keys: two reports of the same vectors lock cache keys in one order.
-        sqlx::query(
-            "INSERT INTO eval_cache (cache_key, result, created_at) \
-             SELECT u.k, u.r, $3 FROM UNNEST($1::bytea[], $2::text[]) AS u(k, r) \
-             ORDER BY u.k \
-             ON CONFLICT DO NOTHING",
-        )
-        .bind(&keys)
-        .bind(&texts)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        sqlx::query(
-            "UPDATE workers SET evaluations = evaluations + $1, \
-             last_seen_at = GREATEST(last_seen_at, $2) WHERE id = $3",
-        )
-        .bind(count(done.len()))
-        .bind(now)
-        .bind(worker.0)
-        .execute(&mut *tx)
-        .await?;
-        let remaining: i64 = sqlx::query_scalar(
-            "SELECT count(*) FROM candidates WHERE lease_id = $1 AND status = 'leased'",
-        )
-        .bind(lease.0)
-        .fetch_one(&mut *tx)
-        .await?;
-        if remaining == 0 {
-            sqlx::query("UPDATE leases SET state = 'completed' WHERE id = $1")
-                .bind(lease.0)
-                .execute(&mut *tx)
-                .await?;
-        }
-        // The job rows last, just before the completeness check: their lock
-        // orders concurrent reports of one job, so that the last of them
-        // sees every other's candidates done, and it is held only from here
-        // to the commit (taken first, it made a herd's reports wait ~0.1 s
-        // each behind one another). Jobs in id order, so that concurrent
-        // reports lock them in one order.
-        for (job, (n, _)) in &per_job {
-            sqlx::query(
-                "UPDATE jobs SET evaluations = evaluations + $1, updated_at = $2 WHERE id = $3",
-            )
-            .bind(n)
-            .bind(now)
-            .bind(job)
-            .execute(&mut *tx)
-            .await?;
-        }
-        let mut completed_generations = Vec::new();
-        for (job, (_, generations)) in &per_job {
-            for &generation in generations {
-                if generation_complete(&mut tx, JobId(*job), generation).await? {
-                    completed_generations.push((JobId(*job), generation));
+            match validate::report(&r.results) {
+                Ok(e) => {
+                    encoded.push(e);
+                    answers.push(None);
+                }
+                Err(e) => {
+                    encoded.push(Vec::new());
+                    answers.push(Some(Err(e)));
                 }
             }
         }
-        tx.commit().await?;
-        Ok(ReportOutcome {
-            accepted: done.len(),
-            remaining: usize::try_from(remaining).unwrap_or(0),
-            completed_generations,
-        })
-    }
-
-    /// Status and lease of reported candidates, to explain a refusal.
-    async fn current_candidates(
-        &self,
-        encoded: &[validate::EncodedResult],
-    ) -> Result<Vec<Option<(CandidateStatus, Option<LeaseId>)>>> {
-        let job_ids: Vec<Uuid> = encoded.iter().map(|e| e.job_id.0).collect();
-        let cids: Vec<i64> = encoded.iter().map(|e| e.candidate_id).collect();
-        let rows: Vec<(Uuid, i64, String, Option<Uuid>)> = sqlx::query_as(
-            "SELECT c.job_id, c.candidate_id, c.status, c.lease_id FROM candidates c \
-             JOIN UNNEST($1::uuid[], $2::int8[]) AS v(job_id, candidate_id) \
-               ON c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
-        )
-        .persistent(false)
-        .bind(&job_ids)
-        .bind(&cids)
-        .fetch_all(&self.pool)
-        .await?;
-        let mut found = HashMap::with_capacity(rows.len());
-        for (job, candidate, status, l) in rows {
-            found.insert(
-                (job, candidate),
-                (CandidateStatus::parse(&status)?, l.map(LeaseId)),
-            );
-        }
-        Ok(encoded
+        let valid: Vec<validate::BatchReport<'_>> = reports
             .iter()
-            .map(|e| found.get(&(e.job_id.0, e.candidate_id)).copied())
+            .zip(&encoded)
+            .zip(&answers)
+            .filter(|(_, a)| a.is_none())
+            .map(|((r, e), _)| (r.lease, r.worker, e.as_slice()))
+            .collect();
+        let mut tx = self.begin().await?;
+        let mut outcomes = report_batch_in(&mut tx, &valid, now).await?.into_iter();
+        tx.commit().await?;
+        Ok(answers
+            .into_iter()
+            .map(|a| a.unwrap_or_else(|| outcomes.next().unwrap_or(Err(StoreError::LeaseNotHeld))))
             .collect())
     }
 
@@ -1547,6 +1408,185 @@ async fn write_generation(
     }
     let answers = validate::handed_out(head, &plan, rows, handout.asks)?;
     Ok((hits, answers))
+}
+
+/// Reports decided and written together in `tx`: the leases are locked
+/// first, in id order (this orders each report against expiry, release, a
+/// heartbeat and a duplicate of it, and two batches never wait on each
+/// other in a cycle), the reported candidates read, each report decided
+/// ([`validate::decide_reports`]), and the accepted ones written with one
+/// statement per table. The job rows are locked last, just before the
+/// completeness check, for the same reason as on SQLite's single writer:
+/// the last report of a generation must see every other one done, and the
+/// lock is held only from there to the commit (taken per report, it queued
+/// a herd's reports behind one another).
+async fn report_batch_in(
+    tx: &mut Tx,
+    reports: &[validate::BatchReport<'_>],
+    now: i64,
+) -> Result<Vec<Result<ReportOutcome>>> {
+    if reports.is_empty() {
+        return Ok(Vec::new());
+    }
+    let lease_ids: Vec<Uuid> = reports.iter().map(|r| r.0 .0).collect();
+    let rows: Vec<(Uuid, Uuid, String, i64)> = sqlx::query_as(
+        "SELECT id, worker_id, state, expires_at FROM leases \
+         WHERE id = ANY($1) ORDER BY id FOR UPDATE",
+    )
+    .bind(&lease_ids)
+    .fetch_all(&mut **tx)
+    .await?;
+    let leases: HashMap<LeaseId, LeaseRow> = rows
+        .into_iter()
+        .map(|(lease, worker, state, expires_at)| {
+            (
+                LeaseId(lease),
+                LeaseRow {
+                    worker_id: WorkerId(worker),
+                    state,
+                    expires_at,
+                },
+            )
+        })
+        .collect();
+    let (job_ids, cids): (Vec<Uuid>, Vec<i64>) = reports
+        .iter()
+        .flat_map(|r| r.2.iter().map(|e| (e.job_id.0, e.candidate_id)))
+        .unzip();
+    type Row = (Uuid, i64, String, Option<Uuid>, i64, Vec<u8>);
+    let rows: Vec<Row> = sqlx::query_as(
+        "SELECT c.job_id, c.candidate_id, c.status, c.lease_id, c.generation, c.cache_key \
+         FROM candidates c \
+         JOIN UNNEST($1::uuid[], $2::int8[]) AS v(job_id, candidate_id) \
+           ON c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
+    )
+    .persistent(false)
+    .bind(&job_ids)
+    .bind(&cids)
+    .fetch_all(&mut **tx)
+    .await?;
+    let mut candidates: HashMap<(JobId, i64), validate::SeenCandidate> =
+        HashMap::with_capacity(rows.len());
+    for (job, candidate, status, lease, generation, key) in rows {
+        candidates.insert(
+            (JobId(job), candidate),
+            (
+                CandidateStatus::parse(&status)?,
+                lease.map(LeaseId),
+                generation,
+                key,
+            ),
+        );
+    }
+    let (mut answers, accepted) = validate::decide_reports(reports, &leases, &mut candidates, now);
+    if accepted.is_empty() {
+        return Ok(answers);
+    }
+    let writes = validate::batch_writes(reports, &accepted, &candidates)?;
+    // Fenced write: only candidates still leased under the reported lease.
+    let done_jobs: Vec<Uuid> = writes.done.iter().map(|d| d.0 .0).collect();
+    let done_cids: Vec<i64> = writes.done.iter().map(|d| d.1).collect();
+    let done_results: Vec<&str> = writes.done.iter().map(|d| d.2).collect();
+    let done_leases: Vec<Uuid> = writes.done.iter().map(|d| d.3 .0).collect();
+    let updated = sqlx::query(
+        "UPDATE candidates c SET status = 'done', result = v.result, done_at = $1 \
+         FROM UNNEST($2::uuid[], $3::int8[], $4::text[], $5::uuid[]) \
+              AS v(job_id, candidate_id, result, lease_id) \
+         WHERE c.job_id = v.job_id AND c.candidate_id = v.candidate_id \
+           AND c.lease_id = v.lease_id AND c.status = 'leased'",
+    )
+    .persistent(false)
+    .bind(now)
+    .bind(&done_jobs)
+    .bind(&done_cids)
+    .bind(&done_results)
+    .bind(&done_leases)
+    .execute(&mut **tx)
+    .await?
+    .rows_affected();
+    if updated != writes.done.len() as u64 {
+        // Cannot happen while this transaction holds the leases.
+        return Err(StoreError::Conflict {
+            what: "candidates changed while a report was written".into(),
+        });
+    }
+    // Sorted keys: two batches of the same vectors lock cache keys in one order.
+    let mut cache = writes.cache.clone();
+    cache.sort_unstable_by(|a, b| a.0.cmp(b.0));
+    let keys: Vec<&[u8]> = cache.iter().map(|c| c.0).collect();
+    let texts: Vec<&str> = cache.iter().map(|c| c.1).collect();
+    sqlx::query(
+        "INSERT INTO eval_cache (cache_key, result, created_at) \
+         SELECT u.k, u.r, $3 FROM UNNEST($1::bytea[], $2::text[]) AS u(k, r) \
+         ORDER BY u.k \
+         ON CONFLICT DO NOTHING",
+    )
+    .bind(&keys)
+    .bind(&texts)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    let worker_ids: Vec<Uuid> = writes.per_worker.keys().map(|w| w.0).collect();
+    let worker_counts: Vec<i64> = writes.per_worker.values().copied().collect();
+    sqlx::query(
+        "UPDATE workers w SET evaluations = w.evaluations + v.n, \
+         last_seen_at = GREATEST(w.last_seen_at, $1) \
+         FROM UNNEST($2::uuid[], $3::int8[]) AS v(id, n) WHERE w.id = v.id",
+    )
+    .persistent(false)
+    .bind(now)
+    .bind(&worker_ids)
+    .bind(&worker_counts)
+    .execute(&mut **tx)
+    .await?;
+    // What each accepted lease still holds; the emptied ones are completed.
+    let accepted_leases: Vec<Uuid> = writes.leases.iter().map(|l| l.0).collect();
+    let left: Vec<(Uuid, i64)> = sqlx::query_as(
+        "SELECT lease_id, count(*) FROM candidates \
+         WHERE lease_id = ANY($1) AND status = 'leased' GROUP BY lease_id",
+    )
+    .bind(&accepted_leases)
+    .fetch_all(&mut **tx)
+    .await?;
+    let remaining: HashMap<LeaseId, i64> = left.into_iter().map(|(l, n)| (LeaseId(l), n)).collect();
+    let emptied: Vec<Uuid> = writes
+        .leases
+        .iter()
+        .filter(|l| !remaining.contains_key(*l))
+        .map(|l| l.0)
+        .collect();
+    sqlx::query("UPDATE leases SET state = 'completed' WHERE id = ANY($1)")
+        .bind(&emptied)
+        .execute(&mut **tx)
+        .await?;
+    // The job rows last (see above), in id order.
+    for (job, (n, _)) in &writes.per_job {
+        sqlx::query(
+            "UPDATE jobs SET evaluations = evaluations + $1, updated_at = $2 WHERE id = $3",
+        )
+        .bind(n)
+        .bind(now)
+        .bind(job.0)
+        .execute(&mut **tx)
+        .await?;
+    }
+    let mut finished: Vec<(JobId, i64)> = Vec::new();
+    for (job, (_, generations)) in &writes.per_job {
+        for &generation in generations {
+            if generation_complete(tx, *job, generation).await? {
+                finished.push((*job, generation));
+            }
+        }
+    }
+    validate::finish_answers(
+        &mut answers,
+        reports,
+        &accepted,
+        &candidates,
+        &remaining,
+        finished,
+    );
+    Ok(answers)
 }
 
 async fn generation_complete(tx: &mut PgConnection, job: JobId, generation: i64) -> Result<bool> {

@@ -1,7 +1,7 @@
 //! The SQLite backend: one writer connection taking `BEGIN IMMEDIATE`
 //! transactions, a read-only pool beside it (WAL), per-row prepared statements.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap};
 use std::str::FromStr;
 
 use serde_json::Value;
@@ -1321,7 +1321,7 @@ fn stale(job: JobId, version: i64, generation: i64, ev: i64, eg: i64) -> StoreEr
 /// `AlreadyReported`). Refused reports write nothing.
 async fn report_batch_in(
     tx: &mut Tx,
-    reports: &[(LeaseId, WorkerId, &[validate::EncodedResult])],
+    reports: &[validate::BatchReport<'_>],
     now: i64,
 ) -> Result<Vec<Result<ReportOutcome>>> {
     if reports.is_empty() {
@@ -1363,8 +1363,8 @@ async fn report_batch_in(
     .bind(serde_json::to_string(&keys).unwrap_or_else(|_| "[]".into()))
     .fetch_all(&mut **tx)
     .await?;
-    type Seen = (CandidateStatus, Option<LeaseId>, i64, Vec<u8>);
-    let mut candidates: HashMap<(JobId, i64), Seen> = HashMap::with_capacity(rows.len());
+    let mut candidates: HashMap<(JobId, i64), validate::SeenCandidate> =
+        HashMap::with_capacity(rows.len());
     for (job, candidate, status, lease, generation, key) in rows {
         let lease = lease.map(|l| id("candidates.lease_id", &l)).transpose()?;
         candidates.insert(
@@ -1372,72 +1372,29 @@ async fn report_batch_in(
             (CandidateStatus::parse(&status)?, lease, generation, key),
         );
     }
-    // Decide in order; an accepted report's candidates are done for the next.
-    let mut answers: Vec<Result<ReportOutcome>> = Vec::with_capacity(reports.len());
-    let mut accepted: Vec<usize> = Vec::new();
-    for (index, &(lease, worker, items)) in reports.iter().enumerate() {
-        let Some(row) = leases.get(&lease).filter(|r| r.worker_id == worker) else {
-            answers.push(Err(StoreError::LeaseNotHeld));
-            continue;
-        };
-        let held = |e: &validate::EncodedResult| {
-            matches!(
-                candidates.get(&(e.job_id, e.candidate_id)),
-                Some((CandidateStatus::Leased, Some(l), ..)) if *l == lease
-            )
-        };
-        if row.is_live(now) && items.iter().all(held) {
-            for e in items {
-                if let Some(c) = candidates.get_mut(&(e.job_id, e.candidate_id)) {
-                    c.0 = CandidateStatus::Done;
-                }
-            }
-            accepted.push(index);
-            answers.push(Ok(ReportOutcome {
-                accepted: items.len(),
-                ..ReportOutcome::default()
-            }));
-        } else {
-            let current: Vec<Option<(CandidateStatus, Option<LeaseId>)>> = items
-                .iter()
-                .map(|e| {
-                    candidates
-                        .get(&(e.job_id, e.candidate_id))
-                        .map(|c| (c.0, c.1))
-                })
-                .collect();
-            answers.push(Err(validate::refusal(lease, row.is_expired(now), &current)));
-        }
-    }
+    let (mut answers, accepted) = validate::decide_reports(reports, &leases, &mut candidates, now);
     if accepted.is_empty() {
         return Ok(answers);
     }
     // The writes of every accepted report, one statement per table.
-    let mut done = Vec::new();
-    let mut cache_rows = Vec::new();
-    let mut per_job: BTreeMap<JobId, (i64, BTreeSet<i64>)> = BTreeMap::new();
-    let mut per_worker: BTreeMap<String, i64> = BTreeMap::new();
-    for &index in &accepted {
-        let (lease, worker, items) = reports[index];
-        let lease_text = lease.to_string();
-        for e in items {
-            let Some((_, _, generation, key)) = candidates.get(&(e.job_id, e.candidate_id)) else {
-                return Err(StoreError::Corrupt("reported candidate vanished".into()));
-            };
-            done.push((
-                e.job_id.to_string(),
-                e.candidate_id,
-                e.result.as_str(),
-                lease_text.clone(),
-            ));
-            cache_rows.push((hex(key), e.result.as_str()));
-            let job = per_job.entry(e.job_id).or_default();
-            job.0 += 1;
-            job.1.insert(*generation);
-        }
-        *per_worker.entry(worker.to_string()).or_default() +=
-            i64::try_from(items.len()).unwrap_or(i64::MAX);
-    }
+    let writes = validate::batch_writes(reports, &accepted, &candidates)?;
+    let done: Vec<(String, i64, &str, String)> = writes
+        .done
+        .iter()
+        .map(|(job, candidate, result, lease)| {
+            (job.to_string(), *candidate, *result, lease.to_string())
+        })
+        .collect();
+    let cache_rows: Vec<(String, &str)> = writes
+        .cache
+        .iter()
+        .map(|(key, result)| (hex(key), *result))
+        .collect();
+    let per_worker: Vec<(String, i64)> = writes
+        .per_worker
+        .iter()
+        .map(|(worker, n)| (worker.to_string(), *n))
+        .collect();
     // (The `+` keeps SQLite from driving the update from the lease index: it
     // looks each item up by key.)
     let updated = sqlx::query(
@@ -1458,7 +1415,7 @@ async fn report_batch_in(
             what: "candidates changed while a report was written".into(),
         });
     }
-    for (job, (n, _)) in &per_job {
+    for (job, (n, _)) in &writes.per_job {
         sqlx::query(
             "UPDATE jobs SET evaluations = evaluations + ?1, updated_at = ?2 WHERE id = ?3",
         )
@@ -1484,15 +1441,12 @@ async fn report_batch_in(
          WHERE workers.id = v.id",
     )
     .bind(now)
-    .bind(
-        serde_json::to_string(&per_worker.into_iter().collect::<Vec<_>>())
-            .unwrap_or_else(|_| "[]".into()),
-    )
+    .bind(serde_json::to_string(&per_worker).unwrap_or_else(|_| "[]".into()))
     .execute(&mut **tx)
     .await?;
     // What each accepted lease still holds; the emptied ones are completed.
-    let accepted_leases: Vec<String> = accepted.iter().map(|&i| reports[i].0.to_string()).collect();
-    let remaining: Vec<(String, i64)> = sqlx::query_as(
+    let accepted_leases: Vec<String> = writes.leases.iter().map(|l| l.to_string()).collect();
+    let left: Vec<(String, i64)> = sqlx::query_as(
         "SELECT lease_id, count(*) FROM candidates \
          WHERE lease_id IN (SELECT value FROM json_each(?1)) AND status = 'leased' \
          GROUP BY lease_id",
@@ -1500,10 +1454,15 @@ async fn report_batch_in(
     .bind(serde_json::to_string(&accepted_leases).unwrap_or_else(|_| "[]".into()))
     .fetch_all(&mut **tx)
     .await?;
-    let remaining: HashMap<String, i64> = remaining.into_iter().collect();
-    let emptied: Vec<&String> = accepted_leases
+    let mut remaining: HashMap<LeaseId, i64> = HashMap::with_capacity(left.len());
+    for (lease, n) in left {
+        remaining.insert(id("candidates.lease_id", &lease)?, n);
+    }
+    let emptied: Vec<String> = writes
+        .leases
         .iter()
         .filter(|l| !remaining.contains_key(*l))
+        .map(|l| l.to_string())
         .collect();
     sqlx::query(
         "UPDATE leases SET state = 'completed' WHERE id IN (SELECT value FROM json_each(?1))",
@@ -1511,34 +1470,23 @@ async fn report_batch_in(
     .bind(serde_json::to_string(&emptied).unwrap_or_else(|_| "[]".into()))
     .execute(&mut **tx)
     .await?;
-    // Generations this batch finished, told to the last report that touched them.
+    // Generations this batch finished.
     let mut finished: Vec<(JobId, i64)> = Vec::new();
-    for (job, (_, generations)) in &per_job {
+    for (job, (_, generations)) in &writes.per_job {
         for &generation in generations {
             if generation_complete(tx, *job, generation).await? {
                 finished.push((*job, generation));
             }
         }
     }
-    for (&index, lease) in accepted.iter().zip(&accepted_leases) {
-        if let Ok(outcome) = &mut answers[index] {
-            outcome.remaining =
-                usize::try_from(remaining.get(lease).copied().unwrap_or(0)).unwrap_or(0);
-        }
-    }
-    for (job, generation) in finished {
-        let last = accepted.iter().rev().copied().find(|&i| {
-            reports[i].2.iter().any(|e| {
-                e.job_id == job
-                    && candidates
-                        .get(&(e.job_id, e.candidate_id))
-                        .is_some_and(|c| c.2 == generation)
-            })
-        });
-        if let Some(Ok(outcome)) = last.map(|i| &mut answers[i]) {
-            outcome.completed_generations.push((job, generation));
-        }
-    }
+    validate::finish_answers(
+        &mut answers,
+        reports,
+        &accepted,
+        &candidates,
+        &remaining,
+        finished,
+    );
     Ok(answers)
 }
 

@@ -2,7 +2,7 @@
 //! the network is checked here before any SQL runs: the store never panics on
 //! input and never writes what it could not read back.
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 
 use serde_json::Value;
 
@@ -245,6 +245,139 @@ impl LeaseRow {
 
     pub fn is_expired(&self, now: i64) -> bool {
         self.state == "expired" || (self.state == "active" && self.expires_at <= now)
+    }
+}
+
+/// One report of a batch: its lease, the reporting worker, its results.
+pub(crate) type BatchReport<'a> = (LeaseId, WorkerId, &'a [EncodedResult]);
+
+/// A reported candidate as stored: status, lease, generation, cache key.
+pub(crate) type SeenCandidate = (CandidateStatus, Option<LeaseId>, i64, Vec<u8>);
+
+/// The reports of a batch decided, in order, against the leases and
+/// candidates as the batch's transaction read them (both engines; the
+/// engine then writes the accepted ones set-wise). A report is accepted
+/// when its lease is the worker's, live, and still holds every reported
+/// candidate; an accepted report's candidates count as done for the reports
+/// after it, so a duplicate within one batch is refused like a later one.
+pub(crate) fn decide_reports(
+    reports: &[BatchReport<'_>],
+    leases: &HashMap<LeaseId, LeaseRow>,
+    candidates: &mut HashMap<(JobId, i64), SeenCandidate>,
+    now: i64,
+) -> (Vec<Result<ReportOutcome>>, Vec<usize>) {
+    let mut answers: Vec<Result<ReportOutcome>> = Vec::with_capacity(reports.len());
+    let mut accepted: Vec<usize> = Vec::new();
+    for (index, &(lease, worker, items)) in reports.iter().enumerate() {
+        let Some(row) = leases.get(&lease).filter(|r| r.worker_id == worker) else {
+            answers.push(Err(StoreError::LeaseNotHeld));
+            continue;
+        };
+        let held = |e: &EncodedResult| {
+            matches!(
+                candidates.get(&(e.job_id, e.candidate_id)),
+                Some((CandidateStatus::Leased, Some(l), ..)) if *l == lease
+            )
+        };
+        if row.is_live(now) && items.iter().all(held) {
+            for e in items {
+                if let Some(c) = candidates.get_mut(&(e.job_id, e.candidate_id)) {
+                    c.0 = CandidateStatus::Done;
+                }
+            }
+            accepted.push(index);
+            answers.push(Ok(ReportOutcome {
+                accepted: items.len(),
+                ..ReportOutcome::default()
+            }));
+        } else {
+            let current: Vec<Option<(CandidateStatus, Option<LeaseId>)>> = items
+                .iter()
+                .map(|e| {
+                    candidates
+                        .get(&(e.job_id, e.candidate_id))
+                        .map(|c| (c.0, c.1))
+                })
+                .collect();
+            answers.push(Err(refusal(lease, row.is_expired(now), &current)));
+        }
+    }
+    (answers, accepted)
+}
+
+/// What the accepted reports of a batch write, table by table.
+pub(crate) struct BatchWrites<'a> {
+    /// (job, candidate, result, lease) of every candidate now done.
+    pub done: Vec<(JobId, i64, &'a str, LeaseId)>,
+    /// (cache key, result) for the evaluation cache.
+    pub cache: Vec<(&'a [u8], &'a str)>,
+    /// Per job: results accepted, and the generations they belong to.
+    pub per_job: BTreeMap<JobId, (i64, BTreeSet<i64>)>,
+    /// Results accepted per worker.
+    pub per_worker: BTreeMap<WorkerId, i64>,
+    /// The accepted reports' leases, in report order.
+    pub leases: Vec<LeaseId>,
+}
+
+pub(crate) fn batch_writes<'a>(
+    reports: &[BatchReport<'a>],
+    accepted: &[usize],
+    candidates: &'a HashMap<(JobId, i64), SeenCandidate>,
+) -> Result<BatchWrites<'a>> {
+    let mut w = BatchWrites {
+        done: Vec::new(),
+        cache: Vec::new(),
+        per_job: BTreeMap::new(),
+        per_worker: BTreeMap::new(),
+        leases: Vec::with_capacity(accepted.len()),
+    };
+    for &index in accepted {
+        let (lease, worker, items) = reports[index];
+        for e in items {
+            let Some((_, _, generation, key)) = candidates.get(&(e.job_id, e.candidate_id)) else {
+                return Err(StoreError::Corrupt("reported candidate vanished".into()));
+            };
+            w.done
+                .push((e.job_id, e.candidate_id, e.result.as_str(), lease));
+            w.cache.push((key.as_slice(), e.result.as_str()));
+            let job = w.per_job.entry(e.job_id).or_default();
+            job.0 += 1;
+            job.1.insert(*generation);
+        }
+        *w.per_worker.entry(worker).or_default() += i64::try_from(items.len()).unwrap_or(i64::MAX);
+        w.leases.push(lease);
+    }
+    Ok(w)
+}
+
+/// Completes the accepted answers: what each lease still holds, and each
+/// finished generation told to the last report of the batch that touched it.
+pub(crate) fn finish_answers(
+    answers: &mut [Result<ReportOutcome>],
+    reports: &[BatchReport<'_>],
+    accepted: &[usize],
+    candidates: &HashMap<(JobId, i64), SeenCandidate>,
+    remaining: &HashMap<LeaseId, i64>,
+    finished: Vec<(JobId, i64)>,
+) {
+    for &index in accepted {
+        if let Ok(outcome) = &mut answers[index] {
+            let left = remaining.get(&reports[index].0).copied().unwrap_or(0);
+            outcome.remaining = usize::try_from(left).unwrap_or(0);
+        }
+    }
+    for (job, generation) in finished {
+        let last = accepted.iter().rev().copied().find(|&i| {
+            reports[i].2.iter().any(|e| {
+                e.job_id == job
+                    && candidates
+                        .get(&(e.job_id, e.candidate_id))
+                        .is_some_and(|c| c.2 == generation)
+            })
+        });
+        if let Some(Ok(outcome)) = last.map(|i| &mut answers[i]) {
+            outcome.completed_generations.push((job, generation));
+        }
     }
 }
 
