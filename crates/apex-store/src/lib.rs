@@ -130,7 +130,7 @@
 //! | reads | a separate read-only pool (WAL lets readers run beside the writer) | the same pool |
 //! | lease pick | `UPDATE … WHERE rowid IN (SELECT … LIMIT n) RETURNING …` inside the immediate transaction | `WITH picked AS (SELECT … FOR UPDATE OF c SKIP LOCKED LIMIT n) UPDATE … FROM picked RETURNING …`: concurrent leases skip each other's rows instead of waiting |
 //! | lease expiry | one pass in the immediate transaction | `SELECT … FOR UPDATE SKIP LOCKED` on expired leases, so coordinators expiring at once split the work and never count a lease twice |
-//! | batches | prepared per-row statements in one transaction (in-process, no round trips) | arrays bound as one parameter and `UNNEST`ed: one round trip per batch |
+//! | batches | JSON arrays bound as one parameter and read with `json_each`, in one transaction | arrays bound as one parameter and `UNNEST`ed: one round trip per batch; a batch of reports locks its leases in id order |
 //! | durability | WAL, `synchronous = NORMAL`: a killed process loses nothing; a power cut may lose the last transactions | the server's |
 //!
 //! `sqlite::memory:` gets a single connection shared by reads and writes (an
@@ -597,9 +597,11 @@ impl Store {
     }
 
     /// Many reports at once, each answered as [`Store::report`] would have
-    /// answered it at that point, in order. On SQLite they share one write
-    /// transaction (each in a savepoint, so a refused one changes nothing);
-    /// on PostgreSQL, where transactions run side by side, each is its own.
+    /// answered it at that point, in order. They share one transaction on
+    /// both engines: decided one by one against one read of their leases and
+    /// candidates (a refused report writes nothing), the accepted ones
+    /// written with one statement per table. On PostgreSQL the leases are
+    /// locked first, in id order, and the job rows last.
     pub async fn report_many(
         &self,
         reports: &[ReportAsk],

@@ -215,8 +215,8 @@ impl SqliteStore {
                     // 32 MiB of page cache for the writer: the cache and index
                     // pages it touches at random stay in memory.
                     .pragma("cache_size", "-32768")
-                    // Savepoints (one per report of a batch) journal the
-                    // pages they touch: keep those journals in memory.
+                    // Temporary tables and indices (sorts, `json_each`)
+                    // stay in memory.
                     .pragma("temp_store", "memory")
                     // Checkpoint every 16 MiB of WAL instead of 4: fewer fsyncs,
                     // and a page written many times is copied back once.
