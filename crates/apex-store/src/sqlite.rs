@@ -1153,34 +1153,12 @@ impl SqliteStore {
         reports: &[ReportAsk],
         now: i64,
     ) -> Result<Vec<Result<ReportOutcome>>> {
-        let mut answers: Vec<Option<Result<ReportOutcome>>> = Vec::with_capacity(reports.len());
-        let mut encoded = Vec::with_capacity(reports.len());
-        for r in reports {
-            match validate::report(&r.results) {
-                Ok(e) => {
-                    encoded.push(e);
-                    answers.push(None);
-                }
-                Err(e) => {
-                    encoded.push(Vec::new());
-                    answers.push(Some(Err(e)));
-                }
-            }
-        }
-        let valid: Vec<(LeaseId, WorkerId, &[validate::EncodedResult])> = reports
-            .iter()
-            .zip(&encoded)
-            .zip(&answers)
-            .filter(|(_, a)| a.is_none())
-            .map(|((r, e), _)| (r.lease, r.worker, e.as_slice()))
-            .collect();
+        let encoded = validate::encode_reports(reports);
+        let batch = validate::valid_batch(reports, &encoded);
         let mut tx = self.begin().await?;
-        let mut outcomes = report_batch_in(&mut tx, &valid, now).await?.into_iter();
+        let outcomes = report_batch_in(&mut tx, &batch, now).await?;
         tx.commit().await?;
-        Ok(answers
-            .into_iter()
-            .map(|a| a.unwrap_or_else(|| outcomes.next().unwrap_or(Err(StoreError::LeaseNotHeld))))
-            .collect())
+        Ok(validate::merge_answers(encoded, outcomes))
     }
 
     pub(crate) async fn purge_leases(&self, before: i64) -> Result<u64> {

@@ -254,6 +254,40 @@ pub(crate) type BatchReport<'a> = (LeaseId, WorkerId, &'a [EncodedResult]);
 /// A reported candidate as stored: status, lease, generation, cache key.
 pub(crate) type SeenCandidate = (CandidateStatus, Option<LeaseId>, i64, Vec<u8>);
 
+/// Each report of a `report_many` call encoded, or the error that keeps it
+/// out of the batch.
+pub(crate) fn encode_reports(reports: &[ReportAsk]) -> Vec<Result<Vec<EncodedResult>>> {
+    reports.iter().map(|r| report(&r.results)).collect()
+}
+
+/// The reports that encoded, as a batch.
+pub(crate) fn valid_batch<'a>(
+    reports: &[ReportAsk],
+    encoded: &'a [Result<Vec<EncodedResult>>],
+) -> Vec<BatchReport<'a>> {
+    reports
+        .iter()
+        .zip(encoded)
+        .filter_map(|(r, e)| Some((r.lease, r.worker, e.as_ref().ok()?.as_slice())))
+        .collect()
+}
+
+/// The batch's answers back among the reports that did not encode, in
+/// report order.
+pub(crate) fn merge_answers(
+    encoded: Vec<Result<Vec<EncodedResult>>>,
+    outcomes: Vec<Result<ReportOutcome>>,
+) -> Vec<Result<ReportOutcome>> {
+    let mut outcomes = outcomes.into_iter();
+    encoded
+        .into_iter()
+        .map(|e| match e {
+            Ok(_) => outcomes.next().unwrap_or(Err(StoreError::LeaseNotHeld)),
+            Err(e) => Err(e),
+        })
+        .collect()
+}
+
 /// The reports of a batch decided, in order, against the leases and
 /// candidates as the batch's transaction read them (both engines; the
 /// engine then writes the accepted ones set-wise). A report is accepted
