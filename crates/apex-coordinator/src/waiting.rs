@@ -30,10 +30,9 @@
 //! is in flight, reports wait ([`WaitingRoom::grants_first`], at most
 //! [`GRANTS_FIRST_MAX`]): a herd's workers that got their batch early would
 //! otherwise report at once and make the coordinator parse and store their
-//! results while the rest of the herd still waits for its batch. On two
-//! cores the grants of a 1000-worker herd then reach every worker in about
-//! half the time (`docs/service-performance.md`); a report waits a few tens
-//! of milliseconds, once per generation.
+//! results while the rest of the herd still waits for its batch. A report
+//! waits a few tens of milliseconds at most, once per generation
+//! (`docs/service-performance.md`).
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
