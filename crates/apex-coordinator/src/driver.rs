@@ -105,6 +105,10 @@ pub struct Optimisers(HashMap<JobId, (i64, Nsga2)>);
 const KEPT_OPTIMISERS: usize = 32;
 
 impl Optimisers {
+    fn holds(&self, job: JobId) -> bool {
+        self.0.contains_key(&job)
+    }
+
     /// The job's optimiser if it was left at `version`.
     fn take(&mut self, job: JobId, version: i64) -> Option<Nsga2> {
         match self.0.remove(&job) {
@@ -221,9 +225,14 @@ pub async fn advance_job(
     optimisers: &mut Optimisers,
     id: JobId,
 ) -> Result<Option<bool>, AdvanceError> {
-    let mut job = store.load_job(id).await?;
+    // The state is read only when no optimiser of the job's version is kept.
+    let mut job = if optimisers.holds(id) {
+        store.load_job(id).await?
+    } else {
+        store.load_job_with_state(id).await?
+    };
     let kept = optimisers.take(id, job.version);
-    if kept.is_none() {
+    if kept.is_none() && job.state.is_none() {
         job = store.load_job_with_state(id).await?;
     }
     if job.status != JobStatus::Running {

@@ -1319,11 +1319,7 @@ async fn write_generation(
     .bind(&keys)
     .fetch_all(&mut *tx)
     .await?;
-    let hits: HashMap<Vec<u8>, String> = hits.into_iter().collect();
-    let cached: Vec<Option<String>> = rows
-        .iter()
-        .map(|c| hits.get(&c.cache_key[..]).cloned())
-        .collect();
+    let cached = validate::cached_results(rows, hits);
     // The waiting workers that still exist are seen now.
     let known = see_workers(&mut *tx, handout.asks, now).await?;
     let plan = validate::plan_generation(head, cached, handout, &known, now);
@@ -1460,7 +1456,7 @@ async fn report_batch_in(
     if accepted.is_empty() {
         return Ok(answers);
     }
-    let writes = validate::batch_writes(reports, &accepted, &candidates)?;
+    let mut writes = validate::batch_writes(reports, &accepted, &candidates)?;
     // Fenced write: only candidates still leased under the reported lease.
     let done_jobs: Vec<Uuid> = writes.done.iter().map(|d| d.0 .0).collect();
     let done_cids: Vec<i64> = writes.done.iter().map(|d| d.1).collect();
@@ -1489,10 +1485,9 @@ async fn report_batch_in(
         });
     }
     // Sorted keys: two batches of the same vectors lock cache keys in one order.
-    let mut cache = writes.cache.clone();
-    cache.sort_unstable_by(|a, b| a.0.cmp(b.0));
-    let keys: Vec<&[u8]> = cache.iter().map(|c| c.0).collect();
-    let texts: Vec<&str> = cache.iter().map(|c| c.1).collect();
+    writes.cache.sort_unstable_by(|a, b| a.0.cmp(b.0));
+    let keys: Vec<&[u8]> = writes.cache.iter().map(|c| c.0).collect();
+    let texts: Vec<&str> = writes.cache.iter().map(|c| c.1).collect();
     sqlx::query(
         "INSERT INTO eval_cache (cache_key, result, created_at) \
          SELECT u.k, u.r, $3 FROM UNNEST($1::bytea[], $2::text[]) AS u(k, r) \

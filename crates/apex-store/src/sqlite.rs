@@ -1526,11 +1526,7 @@ async fn write_generation(
     .bind(serde_json::to_string(&keys).unwrap_or_else(|_| "[]".into()))
     .fetch_all(&mut **tx)
     .await?;
-    let hits: HashMap<Vec<u8>, String> = hits.into_iter().collect();
-    let cached: Vec<Option<String>> = rows
-        .iter()
-        .map(|c| hits.get(&c.cache_key[..]).cloned())
-        .collect();
+    let cached = validate::cached_results(rows, hits);
     // The waiting workers that still exist are seen now.
     let known = see_workers(tx, handout.asks, now).await?;
     let plan = validate::plan_generation(head, cached, handout, &known, now);

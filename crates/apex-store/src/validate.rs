@@ -124,6 +124,18 @@ pub(crate) fn candidates(
         .collect()
 }
 
+/// The evaluation cache's answer for each new candidate, from the
+/// (cache key, result) rows a lookup found.
+pub(crate) fn cached_results(
+    rows: &[EncodedCandidate],
+    hits: Vec<(Vec<u8>, String)>,
+) -> Vec<Option<String>> {
+    let hits: HashMap<Vec<u8>, String> = hits.into_iter().collect();
+    rows.iter()
+        .map(|c| hits.get(&c.cache_key[..]).cloned())
+        .collect()
+}
+
 /// A flat array of numbers, as every decision vector is.
 fn is_number_array(value: &Value) -> bool {
     value
