@@ -90,12 +90,12 @@ pub struct DriverHandles {
 }
 
 /// The optimiser of each job as this driver last wrote its state, by the
-/// job `version` that write produced. Parsing a state back is a fifth of an
-/// advance (tens of milliseconds at population 10 000); a job advanced by
-/// this driver last time is taken from here instead, and is the same bit for
-/// bit (the state round-trips exactly: the restart and two-coordinator tests
-/// compare fronts). Any other version (another coordinator advanced, the job
-/// was reset) reads the stored state as before.
+/// job `version` that write produced. Parsing a state back took 3.5–5 ms of
+/// a 30–45 ms advance at population 1000 (`docs/service-performance.md`);
+/// a job advanced by this driver last time is taken from here instead, and
+/// is the same bit for bit (the state round-trips exactly: the restart and
+/// two-coordinator tests compare fronts). Any other version (another
+/// coordinator advanced the job) reads the stored state as before.
 #[derive(Default)]
 pub struct Optimisers(HashMap<JobId, (i64, Nsga2)>);
 
