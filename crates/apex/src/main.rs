@@ -26,9 +26,9 @@ use cli_error::CliError;
 /// mimalloc instead of the system allocator. A coordinator answering a
 /// herd of 1000 long-polling workers allocates and frees on every runtime
 /// thread at once; with glibc's malloc the threads queued on its arena locks
-/// and a herd's grants took about twice as long to go out on two cores
-/// (`docs/service-performance.md`). The simulator and the optimiser do not
-/// depend on the allocator: their results are the same bit for bit.
+/// (in one benchmark run each, a herd's p99 lease latency was 59.8 ms with
+/// glibc and 32.9 ms with mimalloc: `docs/service-performance.md`). No
+/// result depends on the allocator: the arithmetic is the same.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
