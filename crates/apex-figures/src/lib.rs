@@ -31,46 +31,48 @@ fn style(run: &Run, index: usize) -> Style {
 
 /// The track outline: centre line, edges, curbs and the points A, B, C.
 pub fn track_outline(track: &Track) -> TrackMap {
-    let p = track.params();
-    let half = track.half_width_m();
-    let end = (p.point_c_m + 15.0).min(track.length_m());
+    let end = (track.point_c_m() + 15.0).min(track.length_m());
+    // Every 0.5 m on a corner; a whole lap is drawn with about 2000 points an edge.
+    let step = (end / 2000.0).max(0.5);
     let samples: Vec<f64> = (0..)
-        .map(|i| i as f64 * 0.5)
+        .map(|i| i as f64 * step)
         .take_while(|s| *s <= end)
         .collect();
-    let along = |n: f64| {
+    let along = |n: &dyn Fn(f64) -> f64| {
         samples
             .iter()
-            .map(|&s| track.world_at(s, n))
+            .map(|&s| track.world_at(s, n(s)))
             .collect::<Vec<_>>()
     };
     let mut curbs = Vec::new();
-    for c in &p.curbs {
-        let sign = match c.side {
-            Side::Left => 1.0,
-            Side::Right => -1.0,
-        };
-        let (n0, n1) = (sign * half, sign * (half + p.curb_width_m));
+    for c in track.curbs() {
         let ss: Vec<f64> = samples
             .iter()
             .copied()
             .filter(|s| *s >= c.from_m && *s <= c.to_m)
             .collect();
-        let mut poly: Vec<(f64, f64)> = ss.iter().map(|&s| track.world_at(s, n0)).collect();
-        poly.extend(ss.iter().rev().map(|&s| track.world_at(s, n1)));
+        let edge = |s: f64| {
+            let (wl, wr) = track.widths_at(s);
+            match c.side {
+                Side::Left => (wl, wl + track.curb_width_m()),
+                Side::Right => (-wr, -wr - track.curb_width_m()),
+            }
+        };
+        let mut poly: Vec<(f64, f64)> = ss.iter().map(|&s| track.world_at(s, edge(s).0)).collect();
+        poly.extend(ss.iter().rev().map(|&s| track.world_at(s, edge(s).1)));
         if !poly.is_empty() {
             curbs.push(poly);
         }
     }
     TrackMap {
-        centre: along(0.0),
-        left_edge: along(half),
-        right_edge: along(-half),
+        centre: along(&|_| 0.0),
+        left_edge: along(&|s| track.widths_at(s).0),
+        right_edge: along(&|s| -track.widths_at(s).1),
         curbs,
         markers: vec![
             ("A".to_string(), track.world_at(0.0, 0.0)),
-            ("B".to_string(), track.world_at(p.point_b_m, 0.0)),
-            ("C".to_string(), track.world_at(p.point_c_m, 0.0)),
+            ("B".to_string(), track.world_at(track.point_b_m(), 0.0)),
+            ("C".to_string(), track.world_at(track.point_c_m(), 0.0)),
         ],
     }
 }
@@ -89,7 +91,7 @@ pub fn track_map(track: &Track, runs: &[Run]) -> Result<String, PlotError> {
         })
         .collect();
     apex_plot::track_map(
-        &format!("Path on the track: {}", track.params().name),
+        &format!("Path on the track: {}", track.name()),
         &track_outline(track),
         &paths,
     )
@@ -224,7 +226,7 @@ mod tests {
         assert_eq!(outline.centre.len(), outline.right_edge.len());
         assert_eq!(
             outline.curbs.len(),
-            scenario.track.params().curbs.len(),
+            scenario.track.curbs().len(),
             "one band per curb"
         );
         let names: Vec<&str> = outline.markers.iter().map(|(n, _)| n.as_str()).collect();

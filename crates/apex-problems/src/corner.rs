@@ -347,14 +347,31 @@ impl CornerProblem {
             .map_err(|e| e.to_string())
     }
 
+    /// The baseline's section time [s] and exit speed [km/h] (the baseline is feasible).
+    pub fn baseline_time_and_speed(&self) -> (f64, f64) {
+        (
+            self.baseline.time_or_stop_s(),
+            self.baseline.speed_or_stop_kmh(),
+        )
+    }
+
     /// The evaluation of a finished run: objectives, violation, metrics.
+    ///
+    /// A run that stopped before C (it is infeasible anyway) is scored with
+    /// the time, speed and offset where it stopped, so that the optimiser's
+    /// ranking of infeasible candidates is the same as it has always been.
     pub fn score(&self, s: &Summary) -> Evaluation {
-        let w1 = s.section_time_s / self.baseline.section_time_s;
-        let w2 = self.baseline.exit_speed_kmh / s.exit_speed_kmh.max(1.0);
+        let (base_t, base_v) = self.baseline_time_and_speed();
+        let (t, v) = (s.time_or_stop_s(), s.speed_or_stop_kmh());
+        let w1 = t / base_t;
+        let w2 = base_v / v.max(1.0);
         let limit = self.options.deviation_limit_m;
         let mut violation = 0.0;
         let mut reasons = Vec::new();
-        for (point, n) in [("B", s.deviation_at_b_m), ("C", s.deviation_at_c_m)] {
+        let stop_n = s.stopped.as_ref().map_or(0.0, |p| p.n_m);
+        let at_b = s.deviation_at_b_m.unwrap_or(stop_n);
+        let at_c = s.deviation_at_c_m.unwrap_or(stop_n);
+        for (point, n) in [("B", at_b), ("C", at_c)] {
             let excess = n.abs() - limit;
             if excess > 0.0 {
                 violation += excess;
@@ -365,17 +382,20 @@ impl CornerProblem {
             }
         }
         for v in &s.violations {
-            violation += v.amount;
             let tag = match v.kind {
                 ViolationKind::OffTrack => "c2",
                 ViolationKind::WheelLock => "c3",
                 ViolationKind::Spin => "c5",
                 ViolationKind::TimeCap => "time cap",
+                ViolationKind::Unfinished => "not finished",
                 ViolationKind::Diverged => "diverged",
+                // The gate at B and C is this problem's own c2 above, with its own limit.
+                ViolationKind::GateMissed => continue,
             };
+            violation += v.amount;
             reasons.push(format!("{tag}: {}", v.detail));
         }
-        let metrics = vec![s.section_time_s, s.exit_speed_kmh];
+        let metrics = vec![t, v];
         if violation > 0.0 {
             Evaluation::infeasible(vec![w1, w2], violation, reasons.join("; "))
                 .with_metrics(metrics)
@@ -418,7 +438,7 @@ mod tests {
         let e = p.evaluate(p.baseline_x());
         assert!(e.is_feasible(), "{:?}", e.failure);
         assert_eq!(e.objectives, vec![1.0, 1.0]);
-        assert_eq!(e.metrics[0], p.baseline().section_time_s);
+        assert_eq!(Some(e.metrics[0]), p.baseline().section_time_s);
         assert_eq!(p.spec().n_variables(), 20);
         assert!(p.spec().contains(p.baseline_x()));
     }

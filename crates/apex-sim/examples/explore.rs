@@ -10,7 +10,7 @@ fn main() {
     let mut sc = Scenario::baseline();
     if std::env::args().any(|a| a == "--free") {
         // An open plane: a wide straight, so that the run is not cut short by the track.
-        let mut p = sc.track.params().clone();
+        let mut p = sc.track.params().expect("a segment track").clone();
         use apex_sim::track::Segment;
         p.segments = vec![
             Segment::Straight { length_m: 60.0 },

@@ -18,7 +18,7 @@ const SECTION_TIME_S: f64 = 8.02;
 
 fn main() {
     let mut sc = Scenario::baseline();
-    let mut p = sc.track.params().clone();
+    let mut p = sc.track.params().expect("a segment track").clone();
     p.segments = vec![
         Segment::Straight { length_m: 60.0 },
         Segment::Arc {
@@ -94,7 +94,7 @@ fn main() {
     // knots by the offset's second derivative until the baseline sits on the line.
     let base = Scenario::baseline();
     for _ in 0..12 {
-        let mut tp = base.track.params().clone();
+        let mut tp = base.track.params().expect("a segment track").clone();
         tp.segments = build(&knots);
         tp.point_c_m = s_c + 30.0;
         tp.time_cap_s = 12.0;
@@ -120,7 +120,7 @@ fn main() {
         eprintln!(
             "max |n| {worst:.3} m, n(C) {:.3} m, t_C {:.3} s",
             n_at(s_c),
-            rr.summary.section_time_s
+            rr.summary.time_or_stop_s()
         );
         for j in 0..=n {
             let x = first + j as f64 * h;

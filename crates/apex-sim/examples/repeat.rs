@@ -13,7 +13,7 @@ fn main() {
             .run(&SimConfig::default())
             .unwrap()
             .summary
-            .section_time_s;
+            .time_or_stop_s();
     }
     println!(
         "{:.3} ms per run ({acc})",

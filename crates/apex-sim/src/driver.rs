@@ -53,6 +53,13 @@ pub struct Observation {
     pub heading_error_rad: f64,
     /// Largest slip ratio of the driven (front) wheels [-]: what a driver feels as wheelspin.
     pub drive_slip: f64,
+    /// Position of the CG in the world [m] and heading of the car [rad]
+    /// (continuous: it counts whole turns).
+    pub x_m: f64,
+    pub y_m: f64,
+    pub yaw_rad: f64,
+    /// Lateral velocity of the CG in the car's frame [m/s].
+    pub lateral_speed_ms: f64,
 }
 
 /// A driver model.
@@ -73,6 +80,14 @@ pub struct StartState {
     pub gear: i8,
     /// Lateral start position at A, positive to the left of the centre line [m] (the paper's Ay).
     pub lateral_offset_m: f64,
+    /// Heading at A relative to the centre line, positive to the left [deg]
+    /// (a flying start on a racing line that crosses the centre line at an angle).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub heading_offset_deg: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The 19 driver-action parameters (times in s from A, steering in degrees
@@ -191,6 +206,13 @@ impl DriverFile {
                 file,
                 "start.lateral_offset_m",
                 "must be finite and within ±20 m",
+            ));
+        }
+        if !(s.heading_offset_deg.is_finite() && s.heading_offset_deg.abs() <= 45.0) {
+            return Err(ParamError::invalid(
+                file,
+                "start.heading_offset_deg",
+                "must be finite and within ±45°",
             ));
         }
         let t = &self.timing;

@@ -21,10 +21,12 @@
 // an index loop reads like the equations.
 #![allow(clippy::needless_range_loop)]
 
+pub mod circuit;
 pub mod driver;
 pub mod model;
 pub mod params;
 pub mod sim;
+pub mod spline;
 pub mod track;
 pub mod tyre;
 
@@ -34,7 +36,8 @@ pub use driver::{
 pub use model::Vehicle;
 pub use params::VehicleParams;
 pub use sim::{
-    simulate, timeseries_csv, SimConfig, SimResult, Summary, TraceRow, Violation, ViolationKind,
+    simulate, timeseries_csv, SimConfig, SimResult, Split, StopPoint, Summary, TraceRow, Violation,
+    ViolationKind,
 };
 pub use track::Track;
 
@@ -88,11 +91,14 @@ pub mod defaults {
     pub const TRACK_TOML: &str = include_str!("../../../data/tracks/opening_corner_rh.toml");
     /// `data/drivers/baseline.toml`.
     pub const DRIVER_TOML: &str = include_str!("../../../data/drivers/baseline.toml");
+    /// `data/tracks/circuit.toml`: how surveyed circuits are imported and cut into sections.
+    pub const CIRCUIT_SETTINGS_TOML: &str = include_str!("../../../data/tracks/circuit.toml");
     /// File names under which `apex defaults export` writes them.
-    pub const FILES: [(&str, &str); 3] = [
+    pub const FILES: [(&str, &str); 4] = [
         ("vehicle.toml", VEHICLE_TOML),
         ("track.toml", TRACK_TOML),
         ("driver.toml", DRIVER_TOML),
+        ("circuit.toml", CIRCUIT_SETTINGS_TOML),
     ];
 }
 

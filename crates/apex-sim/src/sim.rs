@@ -1,5 +1,6 @@
-//! Running a manoeuvre: fixed-step RK4 integration, the 200 Hz controllers
-//! (ABS/EBD, shift control, closed-loop drivers), track events, and the summary.
+//! Running a manoeuvre: fixed-step RK4 integration, the controllers sampled
+//! every `brakes.controller_period_s` (100 Hz in the shipped car: ABS/EBD,
+//! shift control, closed-loop drivers), track events, and the summary.
 //!
 //! Determinism: the run is a pure function of its inputs. No clock, no
 //! randomness, no hash maps; every sum over wheels is grouped by axle
@@ -53,8 +54,12 @@ pub enum ViolationKind {
     WheelLock,
     /// The line at C was not reached within the time cap.
     TimeCap,
-    /// The state became non-finite (numerical failure).
+    /// The state became non-finite or unphysical (numerical failure).
     Diverged,
+    /// The run was stopped before C (in the wall): how far short.
+    Unfinished,
+    /// The CG crossed B or C farther from the centre line than the track's gate allows.
+    GateMissed,
 }
 
 /// One reason a run is infeasible, with a size for constraint handling.
@@ -66,11 +71,23 @@ pub struct Violation {
     pub amount: f64,
 }
 
+/// Where and when a run that did not reach C ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StopPoint {
+    pub time_s: f64,
+    /// Arc length from A and offset from the centre line of the CG [m].
+    pub s_m: f64,
+    pub n_m: f64,
+    pub speed_kmh: f64,
+}
+
 /// The numbers a race engineer reads first (the keys of `summary.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    pub section_time_s: f64,
-    pub exit_speed_kmh: f64,
+    /// Time from A to C [s]; `None` if C was not reached (see `stopped`, `violations`).
+    pub section_time_s: Option<f64>,
+    /// Speed at C [km/h]; `None` if C was not reached.
+    pub exit_speed_kmh: Option<f64>,
     pub start_speed_kmh: f64,
     pub min_speed_kmh: f64,
     pub path_length_m: f64,
@@ -80,15 +97,45 @@ pub struct Summary {
     pub peak_rear_slip_deg: f64,
     pub peak_steering_wheel_deg: f64,
     pub max_track_deviation_m: f64,
-    /// Offset of the CG from the centre line where it passes B and C [m].
-    pub deviation_at_b_m: f64,
-    pub deviation_at_c_m: f64,
+    /// Offset of the CG from the centre line where it passes B and C [m]
+    /// (`None` where it did not get there).
+    pub deviation_at_b_m: Option<f64>,
+    pub deviation_at_c_m: Option<f64>,
     /// Time at which the CG passes B [s].
-    pub time_at_b_s: f64,
+    pub time_at_b_s: Option<f64>,
     pub reached_c: bool,
+    /// Where the run ended if it did not reach C.
+    pub stopped: Option<StopPoint>,
+    /// How far a tyre got beyond the road edge, worst case over A→C [m] (0 on the road).
+    pub max_off_road_m: f64,
     pub feasible: bool,
     pub violations: Vec<Violation>,
     pub steps: u64,
+}
+
+impl Summary {
+    /// Section time, or the time at which the run stopped [s].
+    pub fn time_or_stop_s(&self) -> f64 {
+        self.section_time_s
+            .or(self.stopped.as_ref().map(|p| p.time_s))
+            .unwrap_or(0.0)
+    }
+    /// Exit speed, or the speed where the run stopped [km/h].
+    pub fn speed_or_stop_kmh(&self) -> f64 {
+        self.exit_speed_kmh
+            .or(self.stopped.as_ref().map(|p| p.speed_kmh))
+            .unwrap_or(0.0)
+    }
+}
+
+/// The crossing of a timing line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Split {
+    /// Arc length of the line from A [m].
+    pub s_m: f64,
+    /// Time at which the CG crossed it [s].
+    pub time_s: f64,
+    pub speed_kmh: f64,
 }
 
 /// One row of the time series.
@@ -126,6 +173,8 @@ pub struct TraceRow {
 pub struct SimResult {
     pub summary: Summary,
     pub trace: Vec<TraceRow>,
+    /// Crossings of the track's timing lines, in order (those reached).
+    pub splits: Vec<Split>,
 }
 
 /// Thresholds of the spin check (c5).
@@ -173,7 +222,7 @@ pub fn simulate(
         }
     }
     let p = &vehicle.params;
-    let env = &track.params().environment;
+    let env = track.environment();
     let air_density = env.air_density_kgm3();
     let wind_dir = env.wind_direction_deg.to_radians();
     let wind = (
@@ -192,7 +241,7 @@ pub fn simulate(
     // ---- initial state: on the line at A, offset Ay, heading along the track
     let mut s: StateVector = [0.0; N_STATES];
     let (x0, y0) = track.world_at(0.0, start.lateral_offset_m);
-    let heading0 = track.point_at(0.0).heading_rad;
+    let heading0 = track.point_at(0.0).heading_rad + start.heading_offset_deg.to_radians();
     let u0 = start.speed_kmh / 3.6;
     s[ix::X] = x0;
     s[ix::Y] = y0;
@@ -242,10 +291,11 @@ pub fn simulate(
     s[ix::STEER] = first.steering_wheel_rad / p.steering.ratio;
 
     let (pos0, mut hint) = track.project_global(s[ix::X], s[ix::Y]);
-    let point_b = track.params().point_b_m;
-    let point_c = track.params().point_c_m;
-    let half_width = track.half_width_m();
-    let time_cap = track.params().time_cap_s;
+    let point_b = track.point_b_m();
+    let point_c = track.point_c_m();
+    let time_cap = track.time_cap_s();
+    let timing_lines = track.timing_lines_m();
+    let mut splits: Vec<Split> = Vec::with_capacity(timing_lines.len());
 
     // ---- controller timing: sampled on the step grid every `period` seconds
     let period = p.brakes.controller_period_s;
@@ -272,6 +322,7 @@ pub fn simulate(
     let mut crossed_c: Option<(f64, f64, f64, f64)> = None; // (time, speed, path, n)
     let mut b_seen: Option<(f64, f64)> = None;
     let mut stop_reason: Option<Violation> = None;
+    let mut stopped_in_wall = false;
     let max_steps = (time_cap / dt).ceil() as u64 + 1;
     let mut k1 = [0.0; N_STATES];
     let mut k2 = [0.0; N_STATES];
@@ -308,6 +359,10 @@ pub fn simulate(
                 n_m: prev_n,
                 heading_error_rad: heading_error,
                 drive_slip: out.slip_ratio[0].max(out.slip_ratio[1]),
+                x_m: s[ix::X],
+                y_m: s[ix::Y],
+                yaw_rad: s[ix::YAW],
+                lateral_speed_ms: s[ix::V],
             };
             driver.sample(&obs);
             let d = driver.inputs(t);
@@ -396,9 +451,15 @@ pub fn simulate(
         let heading_err = wrap_angle(s[ix::YAW] - pos.heading_rad);
         let (she, che) = heading_err.sin_cos();
         let mut worst_edge = f64::NEG_INFINITY;
+        let (width_left, width_right) = track.widths_at(pos.s_m);
         for i in 0..4 {
             let n_i = pos.n_m + vehicle.x[i] * she + vehicle.y[i] * che;
-            worst_edge = worst_edge.max(n_i.abs() + TYRE_HALF_WIDTH_M - half_width);
+            let beyond = if n_i >= 0.0 {
+                n_i + TYRE_HALF_WIDTH_M - width_left
+            } else {
+                -n_i + TYRE_HALF_WIDTH_M - width_right
+            };
+            worst_edge = worst_edge.max(beyond);
         }
         if pos.s_m <= point_c && config.enforce_track {
             stats.max_dev = stats.max_dev.max(pos.n_m.abs());
@@ -408,6 +469,17 @@ pub fn simulate(
             }
         }
         let speed = (s[ix::U] * s[ix::U] + s[ix::V] * s[ix::V]).sqrt();
+        while let Some(&line) = timing_lines.get(splits.len()) {
+            if !(prev_s < line && pos.s_m >= line) {
+                break;
+            }
+            let f = (line - prev_s) / (pos.s_m - prev_s);
+            splits.push(Split {
+                s_m: line,
+                time_s: t - dt + f * dt,
+                speed_kmh: (prev_speed + f * (speed - prev_speed)) * 3.6,
+            });
+        }
         if b_seen.is_none() && prev_s < point_b && pos.s_m >= point_b {
             let f = (point_b - prev_s) / (pos.s_m - prev_s);
             b_seen = Some((t - dt + f * dt, prev_n + f * (pos.n_m - prev_n)));
@@ -458,6 +530,19 @@ pub fn simulate(
             break;
         }
         if config.enforce_track && worst_edge > OFF_TRACK_ABORT_M {
+            stopped_in_wall = true;
+            break;
+        }
+        if let Some(what) = unphysical(&s) {
+            stop_reason = Some(Violation {
+                kind: ViolationKind::Diverged,
+                detail: format!(
+                    "{what} at t = {t:.3} s: the integration became unstable \
+                     (a stiffer car needs a smaller step than dt = {} ms)",
+                    dt * 1e3
+                ),
+                amount: 1.0,
+            });
             break;
         }
         if config.enforce_track && s[ix::U] < -0.5 {
@@ -490,27 +575,72 @@ pub fn simulate(
         violations.push(v);
     }
     let last_s = prev_s;
-    let (section_time, exit_speed, path, n_c, reached) = match crossed_c {
-        Some((tc, vc, pc, nc)) => (tc, vc, pc, nc, true),
+    let (reached, stopped) = match crossed_c {
+        Some(_) => (true, None),
         None => {
-            if violations.is_empty() || violations.iter().all(|v| v.kind == ViolationKind::OffTrack)
-            {
+            let short_m = (point_c - last_s).max(0.0);
+            // The size of "how far short" is the same whether time ran out or the car hit
+            // the wall, so that constraint handling sees one continuous measure.
+            let amount = short_m / point_c.max(1.0) + 0.01;
+            let only_off_track = violations.iter().all(|v| v.kind == ViolationKind::OffTrack);
+            if stopped_in_wall {
+                let detail =
+                    format!("stopped in the wall at s = {last_s:.1} m, {short_m:.1} m short of C");
+                if only_off_track {
+                    violations.push(Violation {
+                        kind: ViolationKind::Unfinished,
+                        detail,
+                        amount,
+                    });
+                } else if let Some(v) = violations
+                    .iter_mut()
+                    .find(|v| v.kind == ViolationKind::OffTrack)
+                {
+                    // Another violation (a lock) already sizes the failure; the shortfall is
+                    // told, not added, as it has always been.
+                    v.detail = format!("{}; {detail}", v.detail);
+                }
+            } else if only_off_track {
                 violations.push(Violation {
                     kind: ViolationKind::TimeCap,
                     detail: format!(
-                        "did not reach C within {time_cap:.1} s ({:.1} m short)",
-                        (point_c - last_s).max(0.0)
+                        "did not reach C within {time_cap:.1} s ({short_m:.1} m short)"
                     ),
-                    amount: (point_c - last_s).max(0.0) / point_c.max(1.0) + 0.01,
+                    amount,
                 });
             }
-            (t, prev_speed, prev_path, prev_n, false)
+            (
+                false,
+                Some(StopPoint {
+                    time_s: t,
+                    s_m: last_s,
+                    n_m: prev_n,
+                    speed_kmh: prev_speed * 3.6,
+                }),
+            )
         }
     };
-    let (time_b, n_b) = b_seen.unwrap_or((f64::NAN, f64::NAN));
+    if let Some(limit) = track.gate_limit_m() {
+        let at_c = crossed_c.map(|c| c.3);
+        for (point, n) in [("B", b_seen.map(|b| b.1)), ("C", at_c)] {
+            if let Some(n) = n {
+                if n.abs() > limit {
+                    violations.push(Violation {
+                        kind: ViolationKind::GateMissed,
+                        detail: format!(
+                            "the CG crossed {point} {:.2} m off the centre line (gate ±{limit} m)",
+                            n.abs()
+                        ),
+                        amount: n.abs() - limit,
+                    });
+                }
+            }
+        }
+    }
+    let path = crossed_c.map_or(prev_path, |c| c.2);
     let summary = Summary {
-        section_time_s: section_time,
-        exit_speed_kmh: exit_speed * 3.6,
+        section_time_s: crossed_c.map(|c| c.0),
+        exit_speed_kmh: crossed_c.map(|c| c.1 * 3.6),
         start_speed_kmh: u0 * 3.6,
         min_speed_kmh: stats.min_speed * 3.6,
         path_length_m: path,
@@ -520,15 +650,49 @@ pub fn simulate(
         peak_rear_slip_deg: stats.peak_rear_slip.to_degrees(),
         peak_steering_wheel_deg: stats.peak_steer.to_degrees(),
         max_track_deviation_m: stats.max_dev,
-        deviation_at_b_m: if n_b.is_finite() { n_b } else { prev_n },
-        deviation_at_c_m: n_c,
-        time_at_b_s: if time_b.is_finite() { time_b } else { t },
+        deviation_at_b_m: b_seen.map(|b| b.1),
+        deviation_at_c_m: crossed_c.map(|c| c.3),
+        time_at_b_s: b_seen.map(|b| b.0),
         reached_c: reached,
+        stopped,
+        max_off_road_m: off_track_worst.max(0.0),
         feasible: violations.is_empty(),
         violations,
         steps: step,
     };
-    Ok(SimResult { summary, trace })
+    Ok(SimResult {
+        summary,
+        trace,
+        splits,
+    })
+}
+
+/// A state no car on a flat road reaches: the sign of an integration that has
+/// gone unstable (a stiff mode beyond the step), caught before it turns into
+/// a plausible-looking result (a car that "flies" off the road).
+fn unphysical(s: &StateVector) -> Option<String> {
+    /// Bounds far outside any real motion on a flat road [m], [rad].
+    const MAX_BOUNCE_M: f64 = 0.25;
+    const MAX_HEAVE_M: f64 = 0.5;
+    const MAX_BODY_ANGLE_RAD: f64 = 0.6;
+    for i in 0..4 {
+        if s[ix::BOUNCE + i].abs() > MAX_BOUNCE_M {
+            return Some(format!(
+                "wheel {} moved {:.2} m from its rest position",
+                ["FL", "FR", "RL", "RR"][i],
+                s[ix::BOUNCE + i]
+            ));
+        }
+    }
+    if s[ix::Z].abs() > MAX_HEAVE_M {
+        return Some(format!("the body heaved {:.2} m", s[ix::Z]));
+    }
+    for (name, k) in [("roll", ix::ROLL), ("pitch", ix::PITCH)] {
+        if s[k].abs() > MAX_BODY_ANGLE_RAD {
+            return Some(format!("body {name} reached {:.0}°", s[k].to_degrees()));
+        }
+    }
+    None
 }
 
 /// Running maxima and minima over A→C.

@@ -94,6 +94,15 @@ pub enum Side {
     Right,
 }
 
+impl Side {
+    pub fn opposite(self) -> Side {
+        match self {
+            Side::Left => Side::Right,
+            Side::Right => Side::Left,
+        }
+    }
+}
+
 /// A curb along part of the road edge.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -124,6 +133,44 @@ impl Environment {
     pub fn air_density_kgm3(&self) -> f64 {
         self.air_pressure_pa / (287.05 * (self.air_temperature_c + 273.15))
     }
+
+    /// Checks every field's range; `prefix` is the table's name in the file.
+    pub fn validate(&self, file: &str, prefix: &str) -> Result<(), ParamError> {
+        let bad = |field: &str, why: String| {
+            Err(ParamError::invalid(file, &format!("{prefix}.{field}"), why))
+        };
+        let e = self;
+        if !(e.road_friction.is_finite() && e.road_friction > 0.05 && e.road_friction <= 3.0) {
+            return bad(
+                "road_friction",
+                format!("must lie in (0.05, 3], got {}", e.road_friction),
+            );
+        }
+        if !(e.air_temperature_c.is_finite() && (-60.0..=60.0).contains(&e.air_temperature_c)) {
+            return bad("air_temperature_c", "must lie in [-60, 60] °C".into());
+        }
+        if !(e.air_pressure_pa.is_finite() && (50_000.0..=120_000.0).contains(&e.air_pressure_pa)) {
+            return bad("air_pressure_pa", "must lie in [50 000, 120 000] Pa".into());
+        }
+        if !(e.wind_speed_ms.is_finite() && (0.0..=60.0).contains(&e.wind_speed_ms)) {
+            return bad("wind_speed_ms", "must lie in [0, 60] m/s".into());
+        }
+        if !e.wind_direction_deg.is_finite() {
+            return bad("wind_direction_deg", "must be finite".into());
+        }
+        Ok(())
+    }
+}
+
+fn validate_time_cap(file: &str, time_cap_s: f64) -> Result<(), ParamError> {
+    if !(time_cap_s.is_finite() && time_cap_s > 0.0 && time_cap_s <= 3600.0) {
+        return Err(ParamError::invalid(
+            file,
+            "time_cap_s",
+            format!("must lie in (0, 3600] s, got {time_cap_s}"),
+        ));
+    }
+    Ok(())
 }
 
 /// The track file's contents.
@@ -144,6 +191,10 @@ pub struct TrackParams {
     pub point_c_m: f64,
     /// Time cap: a run that has not crossed C by then is a violation [s].
     pub time_cap_s: f64,
+    /// Largest offset of the CG from the centre line where it crosses B and C
+    /// [m] (the paper's c2 gate); absent: only the road edges limit it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate_limit_m: Option<f64>,
     pub environment: Environment,
     pub segments: Vec<Segment>,
     #[serde(default)]
@@ -156,8 +207,13 @@ pub struct CentrePoint {
     pub s_m: f64,
     pub x_m: f64,
     pub y_m: f64,
+    /// Heading of the centre line [rad], continuous along the table (a closed
+    /// circuit's turns by ±2π over a lap).
     pub heading_rad: f64,
     pub curvature_per_m: f64,
+    /// Distance from the centre line to the left and right road edges [m].
+    pub width_left_m: f64,
+    pub width_right_m: f64,
 }
 
 /// Position along the road.
@@ -171,11 +227,59 @@ pub struct TrackPosition {
     pub heading_rad: f64,
 }
 
-/// A built track, ready for projection.
+/// A built track, ready for projection: the centre line from A (s = 0) to a
+/// little past C, its edges, the reference points and the environment.
+///
+/// It is built either from a segment file ([`Track::from_toml`], the paper's
+/// corner) or as a section of a surveyed circuit
+/// ([`crate::circuit::Circuit::section`]); the simulator sees no difference.
 #[derive(Debug, Clone)]
 pub struct Track {
-    params: TrackParams,
+    name: String,
+    environment: Environment,
     table: Vec<CentrePoint>,
+    /// Spacing of the table [m].
+    spacing_m: f64,
+    point_b_m: f64,
+    point_c_m: f64,
+    time_cap_s: f64,
+    curb_width_m: f64,
+    curbs: Vec<Curb>,
+    /// Largest offset of the CG from the centre line where it crosses B and C
+    /// [m]; `None`: only the road edges limit it.
+    gate_limit_m: Option<f64>,
+    /// Lines (arc lengths from A) whose crossing times a run records, in
+    /// increasing order: sector boundaries.
+    timing_lines_m: Vec<f64>,
+    /// The segment file this track was built from, if it was.
+    params: Option<TrackParams>,
+    /// Where this section lies on its circuit, if it is one.
+    circuit: Option<CircuitWindow>,
+}
+
+/// The place of a section on its circuit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CircuitWindow {
+    pub circuit: String,
+    /// Lap length of the circuit [m].
+    pub lap_length_m: f64,
+    /// Arc length of A on the circuit [m]; the section's s is measured from here.
+    pub from_m: f64,
+    /// Arc length of C on the circuit, unwrapped (may exceed the lap length) [m].
+    pub to_m: f64,
+}
+
+/// What a section built from a table needs besides the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SectionLayout {
+    pub name: String,
+    pub environment: Environment,
+    pub point_b_m: f64,
+    pub point_c_m: f64,
+    pub time_cap_s: f64,
+    pub gate_limit_m: Option<f64>,
+    pub timing_lines_m: Vec<f64>,
+    pub circuit: Option<CircuitWindow>,
 }
 
 impl Track {
@@ -234,69 +338,196 @@ impl Track {
         {
             return bad("point_b_m", "must lie between A (0 m) and C".into());
         }
-        if !(params.time_cap_s.is_finite() && params.time_cap_s > 0.0 && params.time_cap_s <= 600.0)
-        {
-            return bad(
-                "time_cap_s",
-                format!("must lie in (0, 600] s, got {}", params.time_cap_s),
-            );
-        }
-        let e = &params.environment;
-        if !(e.road_friction.is_finite() && e.road_friction > 0.05 && e.road_friction <= 3.0) {
-            return bad(
-                "environment.road_friction",
-                format!("must lie in (0.05, 3], got {}", e.road_friction),
-            );
-        }
-        if !(e.air_temperature_c.is_finite() && (-60.0..=60.0).contains(&e.air_temperature_c)) {
-            return bad(
-                "environment.air_temperature_c",
-                "must lie in [-60, 60] °C".into(),
-            );
-        }
-        if !(e.air_pressure_pa.is_finite() && (50_000.0..=120_000.0).contains(&e.air_pressure_pa)) {
-            return bad(
-                "environment.air_pressure_pa",
-                "must lie in [50 000, 120 000] Pa".into(),
-            );
-        }
-        if !(e.wind_speed_ms.is_finite() && (0.0..=60.0).contains(&e.wind_speed_ms)) {
-            return bad(
-                "environment.wind_speed_ms",
-                "must lie in [0, 60] m/s".into(),
-            );
-        }
-        if !e.wind_direction_deg.is_finite() {
-            return bad("environment.wind_direction_deg", "must be finite".into());
+        validate_time_cap(file, params.time_cap_s)?;
+        params.environment.validate(file, "environment")?;
+        if let Some(g) = params.gate_limit_m {
+            if !(g.is_finite() && g > 0.0 && g <= 0.5 * params.width_m) {
+                return bad(
+                    "gate_limit_m",
+                    format!(
+                        "must lie in (0, {}] m (half the road), got {g}",
+                        0.5 * params.width_m
+                    ),
+                );
+            }
         }
         for (i, c) in params.curbs.iter().enumerate() {
             if !(c.from_m.is_finite() && c.to_m.is_finite() && c.from_m < c.to_m) {
                 return bad(&format!("curbs[{i}]"), "needs from_m < to_m".into());
             }
         }
-        let table = build_table(&params.segments);
-        Ok(Track { params, table })
+        let table = build_table(&params.segments, 0.5 * params.width_m);
+        Ok(Self::from_segments(params, table))
     }
 
-    /// The parameters this track was built from.
-    pub fn params(&self) -> &TrackParams {
-        &self.params
+    fn from_segments(params: TrackParams, table: Vec<CentrePoint>) -> Track {
+        Track {
+            name: params.name.clone(),
+            environment: params.environment.clone(),
+            table,
+            spacing_m: SAMPLE_SPACING_M,
+            point_b_m: params.point_b_m,
+            point_c_m: params.point_c_m,
+            time_cap_s: params.time_cap_s,
+            curb_width_m: params.curb_width_m,
+            curbs: params.curbs.clone(),
+            gate_limit_m: params.gate_limit_m,
+            timing_lines_m: Vec::new(),
+            params: Some(params),
+            circuit: None,
+        }
+    }
+
+    /// A section from a centre-line table that starts at A (`s = 0`) and is
+    /// evenly spaced by `spacing_m`. `file` names the source in errors.
+    pub fn from_table(
+        file: &str,
+        table: Vec<CentrePoint>,
+        spacing_m: f64,
+        layout: SectionLayout,
+    ) -> Result<Track, ParamError> {
+        let bad = |field: &str, why: String| Err(ParamError::invalid(file, field, why));
+        if table.len() < 2 || !(spacing_m.is_finite() && spacing_m > 0.0) {
+            return bad("table", "needs at least two evenly spaced points".into());
+        }
+        let end = table[table.len() - 1].s_m;
+        if !(layout.point_c_m.is_finite() && layout.point_c_m > 0.0 && layout.point_c_m < end) {
+            return bad(
+                "point_c_m",
+                format!("must lie inside the centre line (0, {end:.1}) m"),
+            );
+        }
+        if !(layout.point_b_m.is_finite()
+            && layout.point_b_m > 0.0
+            && layout.point_b_m < layout.point_c_m)
+        {
+            return bad("point_b_m", "must lie between A (0 m) and C".into());
+        }
+        validate_time_cap(file, layout.time_cap_s)?;
+        layout.environment.validate(file, "environment")?;
+        if layout
+            .timing_lines_m
+            .windows(2)
+            .any(|w| w[0].partial_cmp(&w[1]) != Some(std::cmp::Ordering::Less))
+            || layout
+                .timing_lines_m
+                .iter()
+                .any(|&s| !(s > 0.0 && s < layout.point_c_m))
+        {
+            return bad(
+                "timing_lines_m",
+                "must increase strictly and lie between A and C".into(),
+            );
+        }
+        Ok(Track {
+            name: layout.name,
+            environment: layout.environment,
+            table,
+            spacing_m,
+            point_b_m: layout.point_b_m,
+            point_c_m: layout.point_c_m,
+            time_cap_s: layout.time_cap_s,
+            curb_width_m: 0.0,
+            curbs: Vec::new(),
+            gate_limit_m: layout.gate_limit_m,
+            timing_lines_m: layout.timing_lines_m,
+            params: None,
+            circuit: layout.circuit,
+        })
+    }
+
+    /// The segment file this track was built from (`None` for a circuit section).
+    pub fn params(&self) -> Option<&TrackParams> {
+        self.params.as_ref()
+    }
+
+    /// Where this section lies on its circuit (`None` for a segment track).
+    pub fn circuit(&self) -> Option<&CircuitWindow> {
+        self.circuit.as_ref()
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn environment(&self) -> &Environment {
+        &self.environment
+    }
+
+    /// The same track in another environment (friction, air, wind).
+    pub fn with_environment(
+        &self,
+        file: &str,
+        environment: Environment,
+    ) -> Result<Track, ParamError> {
+        environment.validate(file, "environment")?;
+        let mut t = self.clone();
+        if let Some(p) = &mut t.params {
+            p.environment = environment.clone();
+        }
+        t.environment = environment;
+        Ok(t)
+    }
+
+    /// Arc length of B from A [m].
+    pub fn point_b_m(&self) -> f64 {
+        self.point_b_m
+    }
+
+    /// Arc length of C (the finish line) from A [m].
+    pub fn point_c_m(&self) -> f64 {
+        self.point_c_m
+    }
+
+    /// A run that has not crossed C by then is a violation [s].
+    pub fn time_cap_s(&self) -> f64 {
+        self.time_cap_s
+    }
+
+    pub fn curbs(&self) -> &[Curb] {
+        &self.curbs
+    }
+
+    pub fn curb_width_m(&self) -> f64 {
+        self.curb_width_m
+    }
+
+    /// Largest offset of the CG from the centre line at B and C [m], if limited.
+    pub fn gate_limit_m(&self) -> Option<f64> {
+        self.gate_limit_m
+    }
+
+    /// Lines whose crossing times a run records (arc lengths from A, increasing).
+    pub fn timing_lines_m(&self) -> &[f64] {
+        &self.timing_lines_m
     }
 
     /// The mirror image (left-hand ↔ right-hand): all curvatures and curb sides flipped.
     pub fn mirrored(&self) -> Track {
-        let mut p = self.params.clone();
-        p.name = format!("{} (mirrored)", p.name);
-        p.segments = p.segments.iter().map(Segment::mirrored).collect();
-        for c in &mut p.curbs {
-            c.side = match c.side {
-                Side::Left => Side::Right,
-                Side::Right => Side::Left,
-            };
+        if let Some(params) = &self.params {
+            let mut p = params.clone();
+            p.name = format!("{} (mirrored)", p.name);
+            p.segments = p.segments.iter().map(Segment::mirrored).collect();
+            for c in &mut p.curbs {
+                c.side = c.side.opposite();
+            }
+            p.environment.wind_direction_deg = -p.environment.wind_direction_deg;
+            let table = build_table(&p.segments, 0.5 * p.width_m);
+            return Self::from_segments(p, table);
         }
-        p.environment.wind_direction_deg = -p.environment.wind_direction_deg;
-        let table = build_table(&p.segments);
-        Track { params: p, table }
+        let mut t = self.clone();
+        t.name = format!("{} (mirrored)", t.name);
+        for q in &mut t.table {
+            q.y_m = -q.y_m;
+            q.heading_rad = -q.heading_rad;
+            q.curvature_per_m = -q.curvature_per_m;
+            std::mem::swap(&mut q.width_left_m, &mut q.width_right_m);
+        }
+        for c in &mut t.curbs {
+            c.side = c.side.opposite();
+        }
+        t.environment.wind_direction_deg = -t.environment.wind_direction_deg;
+        t
     }
 
     /// Total length of the centre line [m].
@@ -304,9 +535,20 @@ impl Track {
         self.table.last().map_or(0.0, |p| p.s_m)
     }
 
-    /// Half the road width [m].
+    /// Half the road width at A [m] (the whole road for a segment track).
     pub fn half_width_m(&self) -> f64 {
-        0.5 * self.params.width_m
+        let p = &self.table[0];
+        0.5 * (p.width_left_m + p.width_right_m)
+    }
+
+    /// Distances to the left and right edges at arc length `s` [m].
+    #[inline]
+    pub fn widths_at(&self, s_m: f64) -> (f64, f64) {
+        let (a, b, t) = self.bracket(s_m);
+        (
+            a.width_left_m + t * (b.width_left_m - a.width_left_m),
+            a.width_right_m + t * (b.width_right_m - a.width_right_m),
+        )
     }
 
     /// The centre-line table.
@@ -314,20 +556,32 @@ impl Track {
         &self.table
     }
 
+    /// Spacing of the centre-line table [m].
+    pub fn spacing_m(&self) -> f64 {
+        self.spacing_m
+    }
+
+    /// The two table points around `s` and the fraction between them.
+    #[inline]
+    fn bracket(&self, s_m: f64) -> (&CentrePoint, &CentrePoint, f64) {
+        let last = self.table.len() - 1;
+        let f = (s_m / self.spacing_m).clamp(0.0, last as f64);
+        let i = (f.floor() as usize).min(last.saturating_sub(1));
+        (&self.table[i], &self.table[(i + 1).min(last)], f - i as f64)
+    }
+
     /// Centre-line point at arc length `s` (clamped to the line).
     pub fn point_at(&self, s_m: f64) -> CentrePoint {
-        let last = self.table.len() - 1;
-        let f = (s_m / SAMPLE_SPACING_M).clamp(0.0, last as f64);
-        let i = (f.floor() as usize).min(last.saturating_sub(1));
-        let a = &self.table[i];
-        let b = &self.table[(i + 1).min(last)];
-        let t = f - i as f64;
+        let (a, b, t) = self.bracket(s_m);
+        let lerp = |p: f64, q: f64| p + t * (q - p);
         CentrePoint {
-            s_m: a.s_m + t * (b.s_m - a.s_m),
-            x_m: a.x_m + t * (b.x_m - a.x_m),
-            y_m: a.y_m + t * (b.y_m - a.y_m),
-            heading_rad: a.heading_rad + t * (b.heading_rad - a.heading_rad),
-            curvature_per_m: a.curvature_per_m + t * (b.curvature_per_m - a.curvature_per_m),
+            s_m: lerp(a.s_m, b.s_m),
+            x_m: lerp(a.x_m, b.x_m),
+            y_m: lerp(a.y_m, b.y_m),
+            heading_rad: lerp(a.heading_rad, b.heading_rad),
+            curvature_per_m: lerp(a.curvature_per_m, b.curvature_per_m),
+            width_left_m: lerp(a.width_left_m, b.width_left_m),
+            width_right_m: lerp(a.width_right_m, b.width_right_m),
         }
     }
 
@@ -408,7 +662,7 @@ impl Track {
 /// Each sample interval is split at segment boundaries, so that within every
 /// piece the curvature is linear in s: the heading (quadratic) is then exact
 /// by Simpson's rule, and the position accurate to O(h⁵) per piece.
-fn build_table(segments: &[Segment]) -> Vec<CentrePoint> {
+fn build_table(segments: &[Segment], half_width_m: f64) -> Vec<CentrePoint> {
     let total: f64 = segments.iter().map(Segment::length).sum();
     let n = (total / SAMPLE_SPACING_M).floor() as usize;
     let mut bounds = Vec::with_capacity(segments.len() + 1);
@@ -437,6 +691,8 @@ fn build_table(segments: &[Segment]) -> Vec<CentrePoint> {
         y_m: 0.0,
         heading_rad: 0.0,
         curvature_per_m: curvature_at(0.0, 0),
+        width_left_m: half_width_m,
+        width_right_m: half_width_m,
     });
     for i in 1..=n {
         let s_start = (i - 1) as f64 * SAMPLE_SPACING_M;
@@ -467,6 +723,8 @@ fn build_table(segments: &[Segment]) -> Vec<CentrePoint> {
             y_m: y,
             heading_rad: heading,
             curvature_per_m: k_end,
+            width_left_m: half_width_m,
+            width_right_m: half_width_m,
         });
     }
     table
@@ -486,6 +744,7 @@ mod tests {
             point_b_m: 10.0,
             point_c_m: 50.0,
             time_cap_s: 10.0,
+            gate_limit_m: None,
             environment: Environment {
                 road_friction: 1.0,
                 air_temperature_c: 10.0,
@@ -552,7 +811,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_geometry() {
-        let mut p = circle_track().params().clone();
+        let mut p = circle_track().params().unwrap().clone();
         p.point_c_m = 1e6;
         let e = Track::new("bad.toml", p).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains("point_c_m"), "{e}");

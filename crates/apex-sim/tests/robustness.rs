@@ -39,21 +39,24 @@ proptest! {
         let r = sc.run_decision(&d, &SimConfig::default()).unwrap();
         let s = &r.summary;
         for (name, v) in [
-            ("section_time_s", s.section_time_s), ("exit_speed_kmh", s.exit_speed_kmh),
+            ("section_time_s", s.time_or_stop_s()), ("exit_speed_kmh", s.speed_or_stop_kmh()),
             ("min_speed_kmh", s.min_speed_kmh), ("path_length_m", s.path_length_m),
             ("peak_decel_ms2", s.peak_decel_ms2), ("peak_lateral_acc_ms2", s.peak_lateral_acc_ms2),
             ("peak_yaw_rate_degs", s.peak_yaw_rate_degs), ("peak_rear_slip_deg", s.peak_rear_slip_deg),
-            ("max_track_deviation_m", s.max_track_deviation_m), ("deviation_at_b_m", s.deviation_at_b_m),
-            ("deviation_at_c_m", s.deviation_at_c_m),
+            ("max_track_deviation_m", s.max_track_deviation_m), ("deviation_at_b_m", s.deviation_at_b_m.unwrap_or(0.0)),
+            ("deviation_at_c_m", s.deviation_at_c_m.unwrap_or(0.0)),
         ] {
             prop_assert!(v.is_finite(), "{} is {} for {:?}", name, v, d);
         }
         prop_assert_eq!(s.feasible, s.violations.is_empty());
         if !s.feasible {
             prop_assert!(s.violations.iter().all(|v| matches!(v.kind,
-                ViolationKind::OffTrack | ViolationKind::Spin | ViolationKind::WheelLock | ViolationKind::TimeCap)),
+                ViolationKind::OffTrack | ViolationKind::Spin | ViolationKind::WheelLock | ViolationKind::TimeCap
+                | ViolationKind::Unfinished | ViolationKind::GateMissed)),
                 "{:?}", s.violations);
             prop_assert!(s.violations.iter().all(|v| v.amount.is_finite() && v.amount > 0.0 && !v.detail.is_empty()));
+            prop_assert_eq!(s.reached_c, s.section_time_s.is_some());
+            prop_assert_eq!(s.reached_c, s.stopped.is_none());
         } else {
             prop_assert!(s.reached_c);
         }

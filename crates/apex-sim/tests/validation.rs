@@ -26,14 +26,14 @@ fn baseline_matches_the_paper() {
     assert!(s.reached_c);
     assert!((s.start_speed_kmh - 94.0).abs() < 1e-9);
     assert!(
-        (s.section_time_s - 8.02).abs() <= 0.25,
+        (s.section_time_s.unwrap() - 8.02).abs() <= 0.25,
         "tAC {}",
-        s.section_time_s
+        s.section_time_s.unwrap()
     );
     assert!(
-        (s.exit_speed_kmh - 71.2).abs() <= 2.5,
+        (s.exit_speed_kmh.unwrap() - 71.2).abs() <= 2.5,
         "vC {}",
-        s.exit_speed_kmh
+        s.exit_speed_kmh.unwrap()
     );
     assert!(
         (45.0..=60.0).contains(&s.min_speed_kmh),
@@ -110,8 +110,8 @@ fn halving_the_step_converges() {
         })
         .unwrap()
         .summary;
-    let dt_ms = (a.section_time_s - b.section_time_s).abs() * 1e3;
-    let dv = (a.exit_speed_kmh - b.exit_speed_kmh).abs();
+    let dt_ms = (a.section_time_s.unwrap() - b.section_time_s.unwrap()).abs() * 1e3;
+    let dv = (a.exit_speed_kmh.unwrap() - b.exit_speed_kmh.unwrap()).abs();
     println!("section time change {dt_ms:.4} ms, exit speed change {dv:.5} km/h");
     assert!(dt_ms < 2.0, "section time moved {dt_ms} ms");
     assert!(dv < 0.1, "exit speed moved {dv} km/h");
@@ -123,13 +123,13 @@ fn mirrored_corner_gives_the_same_time() {
     let right = sc.run(&SimConfig::default()).unwrap().summary;
     let left = sc.mirrored().run(&SimConfig::default()).unwrap().summary;
     assert!(
-        (right.section_time_s - left.section_time_s).abs() < 1e-9,
+        (right.section_time_s.unwrap() - left.section_time_s.unwrap()).abs() < 1e-9,
         "{} vs {}",
-        right.section_time_s,
-        left.section_time_s
+        right.section_time_s.unwrap(),
+        left.section_time_s.unwrap()
     );
-    assert!((right.exit_speed_kmh - left.exit_speed_kmh).abs() < 1e-9);
-    assert!((right.deviation_at_c_m + left.deviation_at_c_m).abs() < 1e-9);
+    assert!((right.exit_speed_kmh.unwrap() - left.exit_speed_kmh.unwrap()).abs() < 1e-9);
+    assert!((right.deviation_at_c_m.unwrap() + left.deviation_at_c_m.unwrap()).abs() < 1e-9);
 }
 
 #[test]
@@ -137,8 +137,14 @@ fn runs_are_bit_identical() {
     let sc = Scenario::baseline();
     let a = sc.run(&SimConfig::default()).unwrap().summary;
     let b = sc.run(&SimConfig::default()).unwrap().summary;
-    assert_eq!(a.section_time_s.to_bits(), b.section_time_s.to_bits());
-    assert_eq!(a.exit_speed_kmh.to_bits(), b.exit_speed_kmh.to_bits());
+    assert_eq!(
+        a.section_time_s.unwrap().to_bits(),
+        b.section_time_s.unwrap().to_bits()
+    );
+    assert_eq!(
+        a.exit_speed_kmh.unwrap().to_bits(),
+        b.exit_speed_kmh.unwrap().to_bits()
+    );
 }
 
 /// Ford's press figure for the Focus ST170 (2002–04): 0–100 km/h in 8.2 s (SPEC §7).
@@ -153,6 +159,7 @@ fn zero_to_hundred_matches_fords_figure() {
         speed_kmh: 0.0,
         gear: 1,
         lateral_offset_m: 0.0,
+        heading_offset_deg: 0.0,
     };
     let cfg = SimConfig {
         record_interval_s: Some(0.01),
@@ -185,6 +192,7 @@ fn straight_line_holds_its_line() {
         speed_kmh: 94.0,
         gear: 3,
         lateral_offset_m: 0.0,
+        heading_offset_deg: 0.0,
     };
     let cfg = SimConfig {
         record_interval_s: Some(0.05),
@@ -215,6 +223,7 @@ fn steering_ramp_shows_understeer_and_the_tyre_limit() {
         speed_kmh: 70.0,
         gear: 2,
         lateral_offset_m: 0.0,
+        heading_offset_deg: 0.0,
     };
     let cfg = SimConfig {
         record_interval_s: Some(0.02),
@@ -255,7 +264,7 @@ fn steering_ramp_shows_understeer_and_the_tyre_limit() {
         .iter()
         .map(|row| row.ay_ms2.abs())
         .fold(0.0, f64::max);
-    let mu_road = sc.track.params().environment.road_friction;
+    let mu_road = sc.track.environment().road_friction;
     let apex_sim::tyre::TyreParams::MagicFormula52(mf) = &p.tyre;
     let v = &sc.vehicle;
     let s_ = &p.suspension;
@@ -301,7 +310,10 @@ fn decision_vector_round_trips() {
     assert_eq!(d.len(), DECISION_NAMES.len());
     let a = sc.run(&SimConfig::default()).unwrap().summary;
     let b = sc.run_decision(&d, &SimConfig::default()).unwrap().summary;
-    assert_eq!(a.section_time_s.to_bits(), b.section_time_s.to_bits());
+    assert_eq!(
+        a.section_time_s.unwrap().to_bits(),
+        b.section_time_s.unwrap().to_bits()
+    );
     let err = sc
         .run_decision(&d[..19], &SimConfig::default())
         .unwrap_err()

@@ -281,8 +281,12 @@ pub fn run(args: OptimizeArgs) -> CliResult {
                 o1["w2"].as_f64().unwrap_or(f64::NAN),
                 o1["section_time_s"].as_f64().unwrap_or(f64::NAN),
                 o1["exit_speed_kmh"].as_f64().unwrap_or(f64::NAN),
-                corner.as_ref().map_or(f64::NAN, |c| c.baseline().section_time_s),
-                corner.as_ref().map_or(f64::NAN, |c| c.baseline().exit_speed_kmh),
+                corner
+                    .as_ref()
+                    .map_or(f64::NAN, |c| c.baseline_time_and_speed().0),
+                corner
+                    .as_ref()
+                    .map_or(f64::NAN, |c| c.baseline_time_and_speed().1),
             );
         }
         println!("wrote {}", args.out.display());

@@ -44,15 +44,15 @@ pub fn run(action: ProblemAction) -> CliResult {
                     let out = serde_json::json!({
                         "name": "corner",
                         "objectives": ["w1 = tAC / tAC_base", "w2 = vC_base / vC"],
-                        "baseline": { "section_time_s": p.baseline().section_time_s, "exit_speed_kmh": p.baseline().exit_speed_kmh },
+                        "baseline": { "section_time_s": p.baseline_time_and_speed().0, "exit_speed_kmh": p.baseline_time_and_speed().1 },
                         "variables": table,
                     });
                     println!("{}", serde_json::to_string_pretty(&out).runtime_err()?);
                 } else {
                     println!(
                         "corner: minimise w1 = tAC / {:.3} s and w2 = {:.2} km/h / vC",
-                        p.baseline().section_time_s,
-                        p.baseline().exit_speed_kmh
+                        p.baseline_time_and_speed().0,
+                        p.baseline_time_and_speed().1
                     );
                     println!("constraints: c1 bounds; c2 |n| ≤ 1.5 m at B and C, path on the road; c3 no lock; c5 no spin\n");
                     println!(

@@ -126,7 +126,7 @@ pub fn write_outputs(
     let mut summary = serde_json::to_value(&result.summary).runtime_err()?;
     summary["wall_time_ms"] = json!(wall_ms);
     summary["vehicle"] = json!(scenario.vehicle.params.name);
-    summary["track"] = json!(scenario.track.params().name);
+    summary["track"] = json!(scenario.track.name());
     write(
         dir,
         "summary.json",
@@ -150,10 +150,16 @@ pub fn write_outputs(
 
 fn print_summary(r: &SimResult, wall_ms: f64, out: &Path) {
     let s = &r.summary;
-    println!(
-        "section time  {:8.3} s      exit speed   {:6.1} km/h",
-        s.section_time_s, s.exit_speed_kmh
-    );
+    match (s.section_time_s, s.exit_speed_kmh, &s.stopped) {
+        (Some(t), Some(v), _) => {
+            println!("section time  {t:8.3} s      exit speed   {v:6.1} km/h")
+        }
+        (_, _, Some(p)) => println!(
+            "did not reach C: stopped at s = {:.1} m after {:.2} s ({:.1} km/h)",
+            p.s_m, p.time_s, p.speed_kmh
+        ),
+        _ => println!("did not reach C"),
+    }
     println!(
         "start speed   {:8.1} km/h   min speed    {:6.1} km/h",
         s.start_speed_kmh, s.min_speed_kmh

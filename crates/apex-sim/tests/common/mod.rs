@@ -7,7 +7,7 @@ use apex_sim::{Scenario, Track};
 
 /// A long straight, wide enough to be an open plane.
 pub fn open_straight(base: &Scenario, length_m: f64) -> Track {
-    let mut p: TrackParams = base.track.params().clone();
+    let mut p: TrackParams = base.track.params().expect("a segment track").clone();
     p.segments = vec![Segment::Straight { length_m }];
     p.curbs.clear();
     p.width_m = 49.0;
@@ -20,7 +20,10 @@ pub fn open_straight(base: &Scenario, length_m: f64) -> Track {
 /// The same on dry asphalt (road friction 1: the tyre data's reference surface),
 /// where press figures are measured.
 pub fn dry_straight(base: &Scenario, length_m: f64) -> Track {
-    let mut p = open_straight(base, length_m).params().clone();
+    let mut p = open_straight(base, length_m)
+        .params()
+        .expect("a segment track")
+        .clone();
     p.environment.road_friction = 1.0;
     Track::new("dry straight", p).unwrap()
 }

@@ -1,0 +1,1375 @@
+//! Real circuits from survey data: the open racetrack-database format.
+//!
+//! A circuit file is CSV with the header `# x_m,y_m,w_tr_right_m,w_tr_left_m`:
+//! the centre line of a closed circuit in driving order (the last point joins
+//! the first) and the distances to the right and left edges. The data is
+//! smoothed GPS with kinks, so the centre line is **fitted**: x(t) and y(t)
+//! over the chord length t are each a periodic cubic smoothing spline
+//! ([`crate::spline`]) whose cut-off wavelength comes from the settings file
+//! (`data/tracks/circuit.toml`). The fit is then resampled by arc length
+//! every ≈ 0.1 m into a closed table of position, heading and curvature
+//! (continuous, from the spline's derivatives). The widths are kept where the
+//! survey put the edges: each survey point's offset from the fitted line is
+//! added to its left width and taken from its right one, and the widths are
+//! interpolated linearly in s between survey points.
+//!
+//! Arc length s wraps round the lap: s ∈ [0, L) with s = 0 at the first
+//! survey point. A **section** is a window `[from, to]` of the lap (it may
+//! wrap past the start line) turned into a [`Track`] whose s starts at A;
+//! corners are found from the averaged curvature ([`Circuit::corners`]).
+
+use serde::{Deserialize, Serialize};
+
+use crate::spline::{penalty_for_cutoff, PeriodicFit, PeriodicSpline};
+use crate::track::{CentrePoint, CircuitWindow, Environment, SectionLayout, Side, Track};
+use crate::ParamError;
+
+/// Spacing of a circuit's table [m] (the lap is split into a whole number of
+/// steps as close to this as possible).
+pub const TABLE_SPACING_M: f64 = 0.1;
+/// Fewest survey points a circuit may have.
+pub const MIN_POINTS: usize = 20;
+/// Most survey points a circuit may have (a 20 km lap at 0.2 m).
+pub const MAX_POINTS: usize = 100_000;
+/// Largest road width to either side of the centre line [m].
+pub const MAX_WIDTH_M: f64 = 50.0;
+/// A line is closed when its last point is at most this many median spacings
+/// from its first.
+const CLOSING_GAP_FACTOR: f64 = 4.0;
+/// Consecutive points farther apart than this many median spacings are a hole in the data.
+const HOLE_FACTOR: f64 = 10.0;
+
+/// The settings file (`data/tracks/circuit.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CircuitSettings {
+    pub name: String,
+    #[serde(default)]
+    pub notes: String,
+    pub smoothing: SmoothingRule,
+    pub corners: CornerRule,
+    pub sections: SectionRule,
+    pub environment: Environment,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SmoothingRule {
+    /// Half-gain wavelength of the centre-line smoothing [m].
+    pub cutoff_wavelength_m: f64,
+    /// Largest distance of the fitted line from a survey point [m].
+    pub max_offset_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CornerRule {
+    /// Window of the moving average of curvature [m].
+    pub filter_window_m: f64,
+    /// A corner is where the averaged radius is below this [m] ...
+    pub max_radius_m: f64,
+    /// ... turning at least this much [deg] ...
+    pub min_heading_change_deg: f64,
+    /// ... and same-hand bends closer than this are one corner [m].
+    pub merge_gap_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SectionRule {
+    /// Time cap of a section: its length over this speed, plus 10 s [m/s].
+    pub min_average_speed_ms: f64,
+}
+
+impl CircuitSettings {
+    /// The built-in settings (`data/tracks/circuit.toml`).
+    pub fn builtin() -> CircuitSettings {
+        // Compiled in and covered by tests; failing here is a build defect.
+        Self::from_toml("circuit.toml", crate::defaults::CIRCUIT_SETTINGS_TOML)
+            .expect("built-in circuit settings are valid")
+    }
+
+    /// Parses and validates a settings file.
+    pub fn from_toml(file: &str, text: &str) -> Result<CircuitSettings, ParamError> {
+        let s: CircuitSettings = toml::from_str(text).map_err(|e| ParamError::parse(file, e))?;
+        s.validate(file)?;
+        Ok(s)
+    }
+
+    pub fn validate(&self, file: &str) -> Result<(), ParamError> {
+        let check = |field: &str, x: f64, lo: f64, hi: f64| {
+            if x.is_finite() && x >= lo && x <= hi {
+                Ok(())
+            } else {
+                Err(ParamError::invalid(
+                    file,
+                    field,
+                    format!("must lie in [{lo}, {hi}], got {x}"),
+                ))
+            }
+        };
+        check(
+            "smoothing.cutoff_wavelength_m",
+            self.smoothing.cutoff_wavelength_m,
+            1.0,
+            500.0,
+        )?;
+        check(
+            "smoothing.max_offset_m",
+            self.smoothing.max_offset_m,
+            0.01,
+            50.0,
+        )?;
+        check(
+            "corners.filter_window_m",
+            self.corners.filter_window_m,
+            0.0,
+            500.0,
+        )?;
+        check(
+            "corners.max_radius_m",
+            self.corners.max_radius_m,
+            5.0,
+            10_000.0,
+        )?;
+        check(
+            "corners.min_heading_change_deg",
+            self.corners.min_heading_change_deg,
+            0.0,
+            360.0,
+        )?;
+        check("corners.merge_gap_m", self.corners.merge_gap_m, 0.0, 1000.0)?;
+        check(
+            "sections.min_average_speed_ms",
+            self.sections.min_average_speed_ms,
+            0.5,
+            100.0,
+        )?;
+        self.environment.validate(file, "environment")
+    }
+}
+
+/// How well the fitted centre line follows the survey.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitReport {
+    /// Survey points used.
+    pub points: usize,
+    /// Exact repeats of the previous point, skipped.
+    pub duplicates_skipped: usize,
+    /// Largest and RMS distance of the fitted line from the survey points [m].
+    pub max_offset_m: f64,
+    pub rms_offset_m: f64,
+    pub cutoff_wavelength_m: f64,
+}
+
+/// A corner found from the curvature.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Corner {
+    /// 1, 2, … in driving order from the start line.
+    pub number: usize,
+    /// Start and end on the lap [m]; `to_m` may exceed the lap length when
+    /// the corner wraps past the start line.
+    pub from_m: f64,
+    pub to_m: f64,
+    /// Where the radius is smallest [m].
+    pub apex_m: f64,
+    pub direction: Side,
+    pub min_radius_m: f64,
+    /// Total turn [deg], positive to the left.
+    pub heading_change_deg: f64,
+}
+
+/// A surveyed circuit, fitted and resampled.
+#[derive(Debug, Clone)]
+pub struct Circuit {
+    name: String,
+    /// Closed table: `n` points at `s = i · spacing`; point `n` would be point 0
+    /// one lap on.
+    table: Vec<CentrePoint>,
+    spacing_m: f64,
+    length_m: f64,
+    /// Total heading change over a lap (+2π anticlockwise, −2π clockwise) [rad].
+    turn_rad: f64,
+    settings: CircuitSettings,
+    fit: FitReport,
+}
+
+/// A window of the lap: `[from_m, to_m]` on the circuit (`to_m` ≤ `from_m` + lap).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SectionSpec {
+    pub from_m: f64,
+    pub to_m: f64,
+    /// Arc length of B on the circuit (default: half-way).
+    #[serde(default)]
+    pub point_b_m: Option<f64>,
+}
+
+/// One parsed data row: its line number in the file and its numbers.
+struct Row {
+    line: usize,
+    values: Vec<f64>,
+}
+
+/// Parses CSV rows of `columns.len()` numbers. A first line starting with `#`
+/// is the header and must name the columns; later `#` lines are comments.
+fn parse_rows(file: &str, text: &str, columns: &[&str]) -> Result<Vec<Row>, ParamError> {
+    let mut rows = Vec::new();
+    let mut seen_data = false;
+    for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let line = raw.trim();
+        if line.is_empty() {
+            continue;
+        }
+        if let Some(header) = line.strip_prefix('#') {
+            if !seen_data && rows.is_empty() && line_no == 1 {
+                let names: Vec<&str> = header.split(',').map(str::trim).collect();
+                if names != columns {
+                    return Err(ParamError::invalid(
+                        file,
+                        "header",
+                        format!(
+                            "row {line_no}: expected the columns `{}`, found `{}`",
+                            columns.join(","),
+                            names.join(",")
+                        ),
+                    ));
+                }
+            }
+            continue;
+        }
+        seen_data = true;
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != columns.len() {
+            return Err(ParamError::invalid(
+                file,
+                "row",
+                format!(
+                    "row {line_no}: expected {} values ({}), found {}",
+                    columns.len(),
+                    columns.join(","),
+                    fields.len()
+                ),
+            ));
+        }
+        let mut values = Vec::with_capacity(fields.len());
+        for (f, name) in fields.iter().zip(columns) {
+            match f.parse::<f64>() {
+                Ok(v) if v.is_finite() => values.push(v),
+                _ => {
+                    return Err(ParamError::invalid(
+                        file,
+                        name,
+                        format!("row {line_no}: `{f}` is not a finite number"),
+                    ))
+                }
+            }
+        }
+        rows.push(Row {
+            line: line_no,
+            values,
+        });
+        if rows.len() > MAX_POINTS {
+            return Err(ParamError::invalid(
+                file,
+                "row",
+                format!("more than {MAX_POINTS} points"),
+            ));
+        }
+    }
+    Ok(rows)
+}
+
+/// Points of a checked closed polyline, the file line of each, and how many repeats were skipped.
+type Polyline = (Vec<[f64; 2]>, Vec<usize>, usize);
+
+/// A closed polyline's checks: enough points, no holes, closed, simple.
+/// Returns the points with exact repeats removed (their lines kept for messages).
+fn closed_polyline(file: &str, rows: &[Row]) -> Result<Polyline, ParamError> {
+    let mut pts: Vec<[f64; 2]> = Vec::with_capacity(rows.len());
+    let mut lines = Vec::with_capacity(rows.len());
+    let mut duplicates = 0;
+    for r in rows {
+        let p = [r.values[0], r.values[1]];
+        if pts.last() == Some(&p) {
+            duplicates += 1;
+            continue;
+        }
+        pts.push(p);
+        lines.push(r.line);
+    }
+    // A file that repeats its first point at the end to close the loop.
+    if pts.len() > 1 && pts[0] == pts[pts.len() - 1] {
+        pts.pop();
+        lines.pop();
+        duplicates += 1;
+    }
+    if pts.len() < MIN_POINTS {
+        return Err(ParamError::invalid(
+            file,
+            "rows",
+            format!(
+                "too few points: {} distinct (a circuit needs at least {MIN_POINTS})",
+                pts.len()
+            ),
+        ));
+    }
+    let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let mut steps: Vec<f64> = pts.windows(2).map(|w| dist(w[0], w[1])).collect();
+    let mut sorted = steps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let closing = dist(pts[pts.len() - 1], pts[0]);
+    if closing > CLOSING_GAP_FACTOR * median {
+        return Err(ParamError::invalid(
+            file,
+            "rows",
+            format!(
+                "the line is open: its last point (row {}) is {closing:.1} m from its first \
+                 (row {}); a circuit must close (the median spacing is {median:.1} m)",
+                lines[lines.len() - 1],
+                lines[0]
+            ),
+        ));
+    }
+    steps.push(closing);
+    for (i, &d) in steps.iter().enumerate() {
+        if d > HOLE_FACTOR * median {
+            let j = (i + 1) % pts.len();
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "rows {} and {} are {d:.1} m apart, more than {HOLE_FACTOR} × the median \
+                     spacing ({median:.1} m): a hole in the data",
+                    lines[i], lines[j]
+                ),
+            ));
+        }
+    }
+    if let Some((a, b)) = first_crossing(&pts) {
+        return Err(ParamError::invalid(
+            file,
+            "rows",
+            format!(
+                "the line crosses itself: the segment from row {} crosses the segment from row {}",
+                lines[a], lines[b]
+            ),
+        ));
+    }
+    Ok((pts, lines, duplicates))
+}
+
+/// The first pair of non-adjacent segments of a closed polyline that cross
+/// (sweep over x: only segments whose x-ranges overlap are compared).
+fn first_crossing(p: &[[f64; 2]]) -> Option<(usize, usize)> {
+    let n = p.len();
+    let seg = |i: usize| (p[i], p[(i + 1) % n]);
+    let mut order: Vec<usize> = (0..n).collect();
+    let xmin = |i: usize| seg(i).0[0].min(seg(i).1[0]);
+    let xmax = |i: usize| seg(i).0[0].max(seg(i).1[0]);
+    order.sort_by(|&a, &b| xmin(a).total_cmp(&xmin(b)));
+    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
+        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    };
+    let mut found: Option<(usize, usize)> = None;
+    for (k, &i) in order.iter().enumerate() {
+        let (a, b) = seg(i);
+        for &j in &order[k + 1..] {
+            if xmin(j) > xmax(i) {
+                break;
+            }
+            let adjacent = (i + 1) % n == j || (j + 1) % n == i;
+            if adjacent {
+                continue;
+            }
+            let (c, d) = seg(j);
+            if a[1].max(b[1]) < c[1].min(d[1]) || c[1].max(d[1]) < a[1].min(b[1]) {
+                continue;
+            }
+            let d1 = cross(a, b, c);
+            let d2 = cross(a, b, d);
+            let d3 = cross(c, d, a);
+            let d4 = cross(c, d, b);
+            if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+                let pair = (i.min(j), i.max(j));
+                if found.is_none_or(|f| pair < f) {
+                    found = Some(pair);
+                }
+            }
+        }
+    }
+    found
+}
+
+/// Gauss–Legendre nodes and weights on [0, 1] (5 points: exact to degree 9).
+const GAUSS5: [(f64, f64); 5] = [
+    (0.046_910_077_030_668, 0.118_463_442_528_095),
+    (0.230_765_344_947_158, 0.239_314_335_249_683),
+    (0.5, 0.284_444_444_444_444),
+    (0.769_234_655_052_842, 0.239_314_335_249_683),
+    (0.953_089_922_969_332, 0.118_463_442_528_095),
+];
+
+/// A closed curve (x(t), y(t)) fitted by periodic splines.
+struct FittedCurve {
+    x: PeriodicSpline,
+    y: PeriodicSpline,
+}
+
+impl FittedCurve {
+    fn speed(&self, t: f64) -> f64 {
+        let (_, dx, _) = self.x.eval(t);
+        let (_, dy, _) = self.y.eval(t);
+        (dx * dx + dy * dy).sqrt()
+    }
+    /// Arc length from `a` to `b` (within one knot interval or a few).
+    fn arc(&self, a: f64, b: f64) -> f64 {
+        let h = b - a;
+        GAUSS5
+            .iter()
+            .map(|&(u, w)| w * self.speed(a + u * h))
+            .sum::<f64>()
+            * h
+    }
+}
+
+impl Circuit {
+    /// Reads a circuit file with the built-in settings.
+    pub fn from_csv(file: &str, text: &str) -> Result<Circuit, ParamError> {
+        Self::from_csv_with(file, text, CircuitSettings::builtin())
+    }
+
+    /// Reads a circuit file: parse, check, fit, resample.
+    pub fn from_csv_with(
+        file: &str,
+        text: &str,
+        settings: CircuitSettings,
+    ) -> Result<Circuit, ParamError> {
+        let rows = parse_rows(file, text, &["x_m", "y_m", "w_tr_right_m", "w_tr_left_m"])?;
+        for r in &rows {
+            for (k, name) in [(2, "w_tr_right_m"), (3, "w_tr_left_m")] {
+                let w = r.values[k];
+                if !(w > 0.0 && w <= MAX_WIDTH_M) {
+                    return Err(ParamError::invalid(
+                        file,
+                        name,
+                        format!(
+                            "row {}: width {w} m must be positive and at most {MAX_WIDTH_M} m",
+                            r.line
+                        ),
+                    ));
+                }
+            }
+        }
+        let (pts, lines, duplicates) = closed_polyline(file, &rows)?;
+        // Widths of the kept points, by line number.
+        let widths: Vec<(f64, f64)> = {
+            let mut by_line = rows.iter().peekable();
+            lines
+                .iter()
+                .map(|&l| {
+                    while by_line.peek().is_some_and(|r| r.line < l) {
+                        by_line.next();
+                    }
+                    let r = by_line.peek().expect("every kept line is a row");
+                    (r.values[2], r.values[3])
+                })
+                .collect()
+        };
+        let name = file_stem(file);
+        Self::fit(file, &name, &pts, &lines, &widths, duplicates, settings)
+    }
+
+    fn fit(
+        file: &str,
+        name: &str,
+        pts: &[[f64; 2]],
+        lines: &[usize],
+        widths: &[(f64, f64)],
+        duplicates: usize,
+        settings: CircuitSettings,
+    ) -> Result<Circuit, ParamError> {
+        let n = pts.len();
+        // Chord-length parameter.
+        let mut t = Vec::with_capacity(n);
+        let mut acc = 0.0;
+        for i in 0..n {
+            t.push(acc);
+            let j = (i + 1) % n;
+            acc += ((pts[j][0] - pts[i][0]).powi(2) + (pts[j][1] - pts[i][1]).powi(2)).sqrt();
+        }
+        let period = acc;
+        let h = period / n as f64;
+        let lambda = penalty_for_cutoff(settings.smoothing.cutoff_wavelength_m, h, 1.0);
+        let fit = PeriodicFit::new(&t, period, n, lambda)
+            .ok_or_else(|| ParamError::invalid(file, "rows", "the centre line cannot be fitted"))?;
+        let xs: Vec<f64> = pts.iter().map(|p| p[0]).collect();
+        let ys: Vec<f64> = pts.iter().map(|p| p[1]).collect();
+        let curve = FittedCurve {
+            x: fit.fit(&xs),
+            y: fit.fit(&ys),
+        };
+
+        // Offsets of the survey points from the fitted line (left positive), and the
+        // arc length of each point's parameter.
+        // Arc length on a fine grid of the parameter (SUB steps per knot interval).
+        const SUB: usize = 16;
+        let dt = h / SUB as f64;
+        let mut grid_s = Vec::with_capacity(n * SUB + 1);
+        grid_s.push(0.0);
+        for g in 0..n * SUB {
+            let a = g as f64 * dt;
+            grid_s.push(grid_s[g] + curve.arc(a, a + dt));
+        }
+        let length = grid_s[n * SUB];
+        let s_of_t = |ti: f64| {
+            let g = ((ti / dt).floor() as usize).min(n * SUB - 1);
+            grid_s[g] + curve.arc(g as f64 * dt, ti)
+        };
+        let mut offsets = Vec::with_capacity(n);
+        let mut worst = (0.0_f64, 0usize);
+        let mut sum_sq = 0.0;
+        for (i, &ti) in t.iter().enumerate() {
+            let (x, dx, _) = curve.x.eval(ti);
+            let (y, dy, _) = curve.y.eval(ti);
+            let v = (dx * dx + dy * dy).sqrt().max(1e-12);
+            let (ex, ey) = (pts[i][0] - x, pts[i][1] - y);
+            let normal = (-dy * ex + dx * ey) / v;
+            let dist = (ex * ex + ey * ey).sqrt();
+            sum_sq += dist * dist;
+            if dist > worst.0 {
+                worst = (dist, i);
+            }
+            offsets.push((s_of_t(ti), normal));
+        }
+        if worst.0 > settings.smoothing.max_offset_m {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "row {}: the smoothed centre line passes {:.2} m from this point (more than \
+                     smoothing.max_offset_m = {} m): the survey has a jump or a kink no road has",
+                    lines[worst.1], worst.0, settings.smoothing.max_offset_m
+                ),
+            ));
+        }
+        // Edge distances from the fitted line at each survey point's s.
+        let edge: Vec<(f64, f64, f64)> = offsets
+            .iter()
+            .zip(widths)
+            .map(|(&(s, d), &(wr, wl))| (s, wl + d, wr - d))
+            .collect();
+        for (k, &(_, wl, wr)) in edge.iter().enumerate() {
+            if !(wl > 0.0 && wr > 0.0) {
+                return Err(ParamError::invalid(
+                    file,
+                    "rows",
+                    format!(
+                        "row {}: the smoothed centre line passes outside the road there \
+                         (edges at {wl:.2} m left, {wr:.2} m right)",
+                        lines[k]
+                    ),
+                ));
+            }
+        }
+
+        // Resample by arc length.
+        let steps = ((length / TABLE_SPACING_M).round() as usize).max(n);
+        let spacing = length / steps as f64;
+        let mut table = Vec::with_capacity(steps);
+        let mut j = 0usize;
+        let mut heading_prev: Option<f64> = None;
+        let mut e = 0usize; // edge bracket index
+        for k in 0..steps {
+            let target = k as f64 * spacing;
+            while j + 1 < n * SUB && grid_s[j + 1] <= target {
+                j += 1;
+            }
+            let a = j as f64 * dt;
+            let span = (grid_s[j + 1] - grid_s[j]).max(1e-12);
+            let mut ti = a + dt * (target - grid_s[j]) / span;
+            // The linear guess is within ~1e-5 m on a sub-step this short; one Newton
+            // step brings it to rounding.
+            let err = grid_s[j] + curve.arc(a, ti) - target;
+            ti -= err / curve.speed(ti).max(1e-9);
+            let (x, dx, ddx) = curve.x.eval(ti);
+            let (y, dy, ddy) = curve.y.eval(ti);
+            let v2 = dx * dx + dy * dy;
+            let raw = dy.atan2(dx);
+            let heading = match heading_prev {
+                None => raw,
+                Some(prev) => prev + wrap(raw - prev),
+            };
+            heading_prev = Some(heading);
+            let curvature = (dx * ddy - dy * ddx) / (v2 * v2.sqrt()).max(1e-12);
+            // Edges: linear in s between survey points (periodic).
+            while e + 1 < n && edge[e + 1].0 <= target {
+                e += 1;
+            }
+            let (s0, l0, r0) = edge[e];
+            let (s1, l1, r1) = if e + 1 < n {
+                edge[e + 1]
+            } else {
+                (edge[0].0 + length, edge[0].1, edge[0].2)
+            };
+            let (s0, l0, r0) = if target < s0 {
+                // Before the first survey point's s (it is 0, so only by rounding).
+                (edge[n - 1].0 - length, edge[n - 1].1, edge[n - 1].2)
+            } else {
+                (s0, l0, r0)
+            };
+            let f = ((target - s0) / (s1 - s0).max(1e-12)).clamp(0.0, 1.0);
+            table.push(CentrePoint {
+                s_m: target,
+                x_m: x,
+                y_m: y,
+                heading_rad: heading,
+                curvature_per_m: curvature,
+                width_left_m: l0 + f * (l1 - l0),
+                width_right_m: r0 + f * (r1 - r0),
+            });
+        }
+        // Heading turned over the lap: from the last sample back to the first.
+        let last = table[steps - 1].heading_rad;
+        let closing = last + wrap(table[0].heading_rad - last);
+        let turn = closing - table[0].heading_rad;
+        if (turn.abs() - std::f64::consts::TAU).abs() > 0.5 {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "the line turns {:.0}° over a lap, not ±360°: it is not a simple closed circuit",
+                    turn.to_degrees()
+                ),
+            ));
+        }
+        let fit_report = FitReport {
+            points: n,
+            duplicates_skipped: duplicates,
+            max_offset_m: worst.0,
+            rms_offset_m: (sum_sq / n as f64).sqrt(),
+            cutoff_wavelength_m: settings.smoothing.cutoff_wavelength_m,
+        };
+        Ok(Circuit {
+            name: name.to_string(),
+            table,
+            spacing_m: spacing,
+            length_m: length,
+            turn_rad: std::f64::consts::TAU * turn.signum(),
+            settings,
+            fit: fit_report,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Lap length of the fitted centre line [m].
+    pub fn length_m(&self) -> f64 {
+        self.length_m
+    }
+
+    /// Spacing of the table [m].
+    pub fn spacing_m(&self) -> f64 {
+        self.spacing_m
+    }
+
+    /// The closed table (`s` from 0 up to one spacing short of the lap).
+    pub fn table(&self) -> &[CentrePoint] {
+        &self.table
+    }
+
+    pub fn settings(&self) -> &CircuitSettings {
+        &self.settings
+    }
+
+    pub fn fit_report(&self) -> &FitReport {
+        &self.fit
+    }
+
+    /// The environment sections of this circuit are driven in.
+    pub fn environment(&self) -> &Environment {
+        &self.settings.environment
+    }
+
+    /// The same circuit in another environment.
+    pub fn with_environment(
+        &self,
+        file: &str,
+        environment: Environment,
+    ) -> Result<Circuit, ParamError> {
+        environment.validate(file, "environment")?;
+        let mut c = self.clone();
+        c.settings.environment = environment;
+        Ok(c)
+    }
+
+    /// Total heading change over a lap [rad]: +2π anticlockwise, −2π clockwise.
+    pub fn turn_rad(&self) -> f64 {
+        self.turn_rad
+    }
+
+    /// Table point `k` of the unwrapped lap (any integer: whole laps on add 2π·turns).
+    fn point_unwrapped(&self, k: i64) -> CentrePoint {
+        let n = self.table.len() as i64;
+        let lap = k.div_euclid(n);
+        let p = self.table[k.rem_euclid(n) as usize];
+        CentrePoint {
+            s_m: k as f64 * self.spacing_m,
+            heading_rad: p.heading_rad + lap as f64 * self.turn_rad,
+            ..p
+        }
+    }
+
+    /// Centre-line point at lap position `s` (any real: it wraps).
+    pub fn point_at(&self, s_m: f64) -> CentrePoint {
+        let f = s_m / self.spacing_m;
+        let k = f.floor();
+        let t = f - k;
+        let a = self.point_unwrapped(k as i64);
+        let b = self.point_unwrapped(k as i64 + 1);
+        let lerp = |p: f64, q: f64| p + t * (q - p);
+        CentrePoint {
+            s_m: s_m.rem_euclid(self.length_m),
+            x_m: lerp(a.x_m, b.x_m),
+            y_m: lerp(a.y_m, b.y_m),
+            heading_rad: lerp(a.heading_rad, b.heading_rad),
+            curvature_per_m: lerp(a.curvature_per_m, b.curvature_per_m),
+            width_left_m: lerp(a.width_left_m, b.width_left_m),
+            width_right_m: lerp(a.width_right_m, b.width_right_m),
+        }
+    }
+
+    /// World position of lap position `s`, offset `n` to the left [m].
+    pub fn world_at(&self, s_m: f64, n_m: f64) -> (f64, f64) {
+        let p = self.point_at(s_m);
+        (
+            p.x_m - n_m * p.heading_rad.sin(),
+            p.y_m + n_m * p.heading_rad.cos(),
+        )
+    }
+
+    /// Smallest and largest total road width [m].
+    pub fn width_range_m(&self) -> (f64, f64) {
+        self.table
+            .iter()
+            .fold((f64::INFINITY, 0.0_f64), |(lo, hi), p| {
+                let w = p.width_left_m + p.width_right_m;
+                (lo.min(w), hi.max(w))
+            })
+    }
+
+    /// Projects a world position onto the closed centre line: lap position
+    /// `s` (unwrapped relative to the hint, so a sequence of nearby points
+    /// gives a continuous s) and offset `n`. `hint` is an unwrapped table index.
+    pub fn project(&self, x_m: f64, y_m: f64, hint: &mut i64) -> (f64, f64) {
+        let d2 = |k: i64| {
+            let p = self.point_unwrapped(k);
+            (p.x_m - x_m).powi(2) + (p.y_m - y_m).powi(2)
+        };
+        let mut k = *hint;
+        let mut best = d2(k);
+        loop {
+            if d2(k + 1) < best {
+                k += 1;
+                best = d2(k);
+            } else if d2(k - 1) < best {
+                k -= 1;
+                best = d2(k);
+            } else {
+                break;
+            }
+        }
+        *hint = k;
+        let p = self.point_unwrapped(k);
+        let (c, sn) = (p.heading_rad.cos(), p.heading_rad.sin());
+        let (dx, dy) = (x_m - p.x_m, y_m - p.y_m);
+        let along = dx * c + dy * sn;
+        let across = -dx * sn + dy * c;
+        let kappa = p.curvature_per_m;
+        (
+            p.s_m + along / (1.0 - kappa * across).max(0.2),
+            across + 0.5 * kappa * along * along,
+        )
+    }
+
+    /// The table index nearest a world position (a search of the whole lap: for a start).
+    pub fn nearest_index(&self, x_m: f64, y_m: f64) -> i64 {
+        let mut best = (f64::INFINITY, 0usize);
+        for (i, p) in self.table.iter().enumerate() {
+            let d = (p.x_m - x_m).powi(2) + (p.y_m - y_m).powi(2);
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best.1 as i64
+    }
+
+    /// The corners, found from the averaged curvature: where the averaged
+    /// radius is below `corners.max_radius_m`, same-hand stretches closer than
+    /// `merge_gap_m` joined, kept if they turn at least `min_heading_change_deg`.
+    pub fn corners(&self) -> Vec<Corner> {
+        let rule = &self.settings.corners;
+        let n = self.table.len();
+        let k: Vec<f64> = self.table.iter().map(|p| p.curvature_per_m).collect();
+        // Moving average over the window (periodic), by a running sum.
+        let half = ((0.5 * rule.filter_window_m / self.spacing_m).round() as usize).min(n / 2);
+        let mut avg = vec![0.0; n];
+        let mut sum: f64 = (0..=2 * half).map(|d| k[(d + n - half) % n]).sum();
+        let count = (2 * half + 1) as f64;
+        for i in 0..n {
+            avg[i] = sum / count;
+            sum += k[(i + half + 1) % n] - k[(i + n - half) % n];
+        }
+        let threshold = 1.0 / rule.max_radius_m;
+        let sign_at = |i: usize| {
+            if avg[i] >= threshold {
+                1
+            } else if avg[i] <= -threshold {
+                -1
+            } else {
+                0
+            }
+        };
+        // Start the scan at a straight point so no run is cut by the scan's start.
+        let Some(start) = (0..n).find(|&i| sign_at(i) == 0) else {
+            return Vec::new(); // all corner: a circle has no corners to number
+        };
+        let mut runs: Vec<(usize, usize, i32)> = Vec::new(); // unwrapped [from, to), sign
+        let mut i = start;
+        while i < start + n {
+            let sg = sign_at(i % n);
+            if sg == 0 {
+                i += 1;
+                continue;
+            }
+            let from = i;
+            while i < start + n && sign_at(i % n) == sg {
+                i += 1;
+            }
+            runs.push((from, i, sg));
+        }
+        // Merge same-hand runs separated by a short gap.
+        let gap = (rule.merge_gap_m / self.spacing_m).round() as usize;
+        let mut merged: Vec<(usize, usize, i32)> = Vec::new();
+        for r in runs {
+            match merged.last_mut() {
+                Some(last) if last.2 == r.2 && r.0 - last.1 <= gap => last.1 = r.1,
+                _ => merged.push(r),
+            }
+        }
+        if merged.len() > 1 {
+            let (first, last) = (merged[0], merged[merged.len() - 1]);
+            if first.2 == last.2 && first.0 + n - last.1 <= gap {
+                // The last run goes on round the lap into the first.
+                merged.pop();
+                merged[0] = (last.0, first.1 + n, first.2);
+            }
+        }
+        let mut corners: Vec<Corner> = merged
+            .into_iter()
+            .filter_map(|(from, to, sg)| {
+                let turn: f64 = (from..to).map(|i| k[i % n]).sum::<f64>() * self.spacing_m;
+                if turn.abs().to_degrees() < rule.min_heading_change_deg {
+                    return None;
+                }
+                let (apex, kmax) = (from..to)
+                    .map(|i| (i, k[i % n].abs()))
+                    .fold((from, 0.0), |b, c| if c.1 > b.1 { c } else { b });
+                let from_m = (from % n) as f64 * self.spacing_m;
+                Some(Corner {
+                    number: 0,
+                    from_m,
+                    to_m: from_m + (to - from) as f64 * self.spacing_m,
+                    apex_m: (apex % n) as f64 * self.spacing_m,
+                    direction: if sg > 0 { Side::Left } else { Side::Right },
+                    min_radius_m: 1.0 / kmax.max(1e-9),
+                    heading_change_deg: turn.to_degrees(),
+                })
+            })
+            .collect();
+        corners.sort_by(|a, b| a.from_m.total_cmp(&b.from_m));
+        for (i, c) in corners.iter_mut().enumerate() {
+            c.number = i + 1;
+        }
+        corners
+    }
+
+    /// Sector boundaries on the lap: half-way between consecutive corners
+    /// (lap positions in (0, L), increasing). One sector per corner, the start
+    /// line splitting the sector it falls in.
+    pub fn sector_lines_m(&self) -> Vec<f64> {
+        let c = self.corners();
+        if c.len() < 2 {
+            return Vec::new();
+        }
+        let l = self.length_m;
+        let mut lines: Vec<f64> = (0..c.len())
+            .map(|i| {
+                let a = &c[i];
+                let b = &c[(i + 1) % c.len()];
+                let b_from = if i + 1 == c.len() {
+                    b.from_m + l
+                } else {
+                    b.from_m
+                };
+                (0.5 * (a.to_m + b_from)).rem_euclid(l)
+            })
+            .filter(|&s| s > 1.0 && s < l - 1.0)
+            .collect();
+        lines.sort_by(f64::total_cmp);
+        lines.dedup_by(|a, b| (*a - *b).abs() < 1.0);
+        lines
+    }
+
+    /// Checks a section window and returns it with `to` unwrapped (from ≤ to ≤ from + L).
+    pub fn check_section(&self, file: &str, spec: &SectionSpec) -> Result<(f64, f64), ParamError> {
+        let l = self.length_m;
+        let (from, mut to) = (spec.from_m, spec.to_m);
+        if !(from.is_finite() && (0.0..l).contains(&from)) {
+            return Err(ParamError::invalid(
+                file,
+                "from_m",
+                format!("{from} m is outside the lap [0, {l:.1}) m"),
+            ));
+        }
+        if !(to.is_finite() && to >= 0.0 && to <= from + l) {
+            return Err(ParamError::invalid(
+                file,
+                "to_m",
+                format!(
+                    "{to} m is outside the lap: give 0 ≤ to_m ≤ from_m + {l:.1} m (a section \
+                     that wraps past the start line may give to_m below from_m)"
+                ),
+            ));
+        }
+        if to <= from {
+            to += l; // wraps past the start line
+        }
+        if to - from < 10.0 {
+            return Err(ParamError::invalid(
+                file,
+                "to_m",
+                format!("the section is {:.1} m long: at least 10 m", to - from),
+            ));
+        }
+        if let Some(b) = spec.point_b_m {
+            let b_unwrapped = if b < from { b + l } else { b };
+            if !(b.is_finite() && b_unwrapped > from && b_unwrapped < to) {
+                return Err(ParamError::invalid(
+                    file,
+                    "point_b_m",
+                    format!("{b} m does not lie inside the section"),
+                ));
+            }
+        }
+        Ok((from, to))
+    }
+
+    /// The section `[from_m, to_m]` as a track whose s starts at A (= `from_m`).
+    /// Its timing lines are this circuit's sector lines inside the section.
+    pub fn section(&self, file: &str, spec: &SectionSpec) -> Result<Track, ParamError> {
+        let (from, to) = self.check_section(file, spec)?;
+        let l = self.length_m;
+        let i0 = (from / self.spacing_m).round() as i64;
+        let i1 = (to / self.spacing_m).round() as i64;
+        // The table goes on past C, so that the car is projected right across it.
+        let margin = (60.0 / self.spacing_m).round() as i64;
+        let table: Vec<CentrePoint> = (i0..=i1 + margin)
+            .map(|k| {
+                let p = self.point_unwrapped(k);
+                CentrePoint {
+                    s_m: (k - i0) as f64 * self.spacing_m,
+                    ..p
+                }
+            })
+            .collect();
+        let from_m = i0 as f64 * self.spacing_m;
+        let point_c = (i1 - i0) as f64 * self.spacing_m;
+        let point_b = match spec.point_b_m {
+            Some(b) => {
+                let b = if b < from { b + l } else { b };
+                (b - from_m).clamp(self.spacing_m, point_c - self.spacing_m)
+            }
+            None => 0.5 * point_c,
+        };
+        let timing_lines_m: Vec<f64> = self
+            .sector_lines_m()
+            .into_iter()
+            .flat_map(|s| [s, s + l])
+            .map(|s| s - from_m)
+            .filter(|&s| s > 1.0 && s < point_c - 1.0)
+            .collect::<Vec<_>>();
+        let mut timing_lines_m = timing_lines_m;
+        timing_lines_m.sort_by(f64::total_cmp);
+        let time_cap_s = (point_c / self.settings.sections.min_average_speed_ms + 10.0).min(3600.0);
+        let layout = SectionLayout {
+            name: {
+                let end = from_m + point_c;
+                let end = if end > l + 1e-6 { end - l } else { end };
+                format!("{} {:.0}–{:.0} m", self.name, from_m, end)
+            },
+            environment: self.settings.environment.clone(),
+            point_b_m: point_b,
+            point_c_m: point_c,
+            time_cap_s,
+            gate_limit_m: None,
+            timing_lines_m,
+            circuit: Some(CircuitWindow {
+                circuit: self.name.clone(),
+                lap_length_m: l,
+                from_m,
+                to_m: from_m + point_c,
+            }),
+        };
+        Track::from_table(file, table, self.spacing_m, layout)
+    }
+
+    /// The whole lap from the start line back to it, as a track.
+    pub fn lap(&self, file: &str) -> Result<Track, ParamError> {
+        self.section(
+            file,
+            &SectionSpec {
+                from_m: 0.0,
+                to_m: self.length_m,
+                point_b_m: None,
+            },
+        )
+    }
+}
+
+/// Wraps an angle to (−π, π].
+fn wrap(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let x = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
+    if x <= -std::f64::consts::PI {
+        x + two_pi
+    } else {
+        x
+    }
+}
+
+/// `BrandsHatch` from `…/BrandsHatch.csv`.
+fn file_stem(file: &str) -> String {
+    let base = file.rsplit(['/', '\\']).next().unwrap_or(file);
+    base.strip_suffix(".csv").unwrap_or(base).to_string()
+}
+
+/// A reference line as lateral offsets n(s) from a circuit's centre line:
+/// periodic, smooth (a cubic spline, so n, n′ and n″ are continuous).
+#[derive(Debug, Clone)]
+pub struct LineOffsets {
+    pub name: String,
+    spline: Option<PeriodicSpline>,
+}
+
+impl LineOffsets {
+    /// The centre line itself (n ≡ 0).
+    pub fn centre() -> LineOffsets {
+        LineOffsets {
+            name: "centre line".into(),
+            spline: None,
+        }
+    }
+
+    /// Offset and its first two derivatives with respect to s at lap position `s`.
+    #[inline]
+    pub fn eval(&self, s_m: f64) -> (f64, f64, f64) {
+        self.spline
+            .as_ref()
+            .map_or((0.0, 0.0, 0.0), |sp| sp.eval(s_m))
+    }
+
+    /// A racing line in the racetrack-database format (`# x_m,y_m`, closed, in
+    /// driving order), projected onto the circuit's centre line and fitted as a
+    /// smooth periodic n(s) (the same smoothing rule as the centre line).
+    pub fn from_raceline_csv(
+        circuit: &Circuit,
+        file: &str,
+        text: &str,
+    ) -> Result<LineOffsets, ParamError> {
+        let rows = parse_rows(file, text, &["x_m", "y_m"])?;
+        let (pts, lines, _) = closed_polyline(file, &rows)?;
+        let l = circuit.length_m();
+        let mut hint = circuit.nearest_index(pts[0][0], pts[0][1]);
+        let mut s_n: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
+        for (k, p) in pts.iter().enumerate() {
+            let (s, n) = circuit.project(p[0], p[1], &mut hint);
+            let (wl, wr) = {
+                let q = circuit.point_at(s);
+                (q.width_left_m, q.width_right_m)
+            };
+            if n > wl + 0.5 || -n > wr + 0.5 {
+                return Err(ParamError::invalid(
+                    file,
+                    "rows",
+                    format!(
+                        "row {}: the line is {:.1} m off the centre line there, outside the road",
+                        lines[k],
+                        n.abs()
+                    ),
+                ));
+            }
+            s_n.push((s, n));
+        }
+        // The projected s must run once round the lap, forwards.
+        let s0 = s_n[0].0;
+        for k in 1..s_n.len() {
+            if s_n[k].0 <= s_n[k - 1].0 {
+                return Err(ParamError::invalid(
+                    file,
+                    "rows",
+                    format!(
+                        "row {}: the line runs backwards along the circuit (is it in driving order?)",
+                        lines[k]
+                    ),
+                ));
+            }
+        }
+        let span = s_n[s_n.len() - 1].0 - s0;
+        if !(span > 0.8 * l && span < l) {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "the line covers {span:.0} m of the {l:.0} m lap: it is not a line round this circuit"
+                ),
+            ));
+        }
+        let t: Vec<f64> = s_n.iter().map(|p| (p.0).rem_euclid(l)).collect();
+        let n: Vec<f64> = s_n.iter().map(|p| p.1).collect();
+        let knots = ((l / (l / pts.len() as f64)).round() as usize).max(8);
+        let h = l / knots as f64;
+        let lambda = penalty_for_cutoff(
+            circuit.settings().smoothing.cutoff_wavelength_m,
+            h,
+            pts.len() as f64 / knots as f64,
+        );
+        let fit = PeriodicFit::new(&t, l, knots, lambda)
+            .ok_or_else(|| ParamError::invalid(file, "rows", "the line cannot be fitted"))?;
+        Ok(LineOffsets {
+            name: file_stem(file),
+            spline: Some(fit.fit(&n)),
+        })
+    }
+
+    /// Offsets given directly: `# s_m,n_m` rows along the circuit (closed,
+    /// increasing s in [0, L)).
+    pub fn from_offsets_csv(
+        circuit: &Circuit,
+        file: &str,
+        text: &str,
+    ) -> Result<LineOffsets, ParamError> {
+        let rows = parse_rows(file, text, &["s_m", "n_m"])?;
+        if rows.len() < 4 {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "too few points: {} (an offset line needs at least 4)",
+                    rows.len()
+                ),
+            ));
+        }
+        let l = circuit.length_m();
+        for w in rows.windows(2) {
+            if w[1].values[0] <= w[0].values[0] {
+                return Err(ParamError::invalid(
+                    file,
+                    "s_m",
+                    format!("row {}: s must increase", w[1].line),
+                ));
+            }
+        }
+        for r in &rows {
+            let (s, n) = (r.values[0], r.values[1]);
+            if !(0.0..l).contains(&s) {
+                return Err(ParamError::invalid(
+                    file,
+                    "s_m",
+                    format!("row {}: {s} m is outside the lap [0, {l:.1}) m", r.line),
+                ));
+            }
+            let q = circuit.point_at(s);
+            if n > q.width_left_m || -n > q.width_right_m {
+                return Err(ParamError::invalid(
+                    file,
+                    "n_m",
+                    format!("row {}: {n} m is off the road there", r.line),
+                ));
+            }
+        }
+        let t: Vec<f64> = rows.iter().map(|r| r.values[0]).collect();
+        let n: Vec<f64> = rows.iter().map(|r| r.values[1]).collect();
+        let knots = rows.len().max(8);
+        let fit = PeriodicFit::new(&t, l, knots, 1e-6)
+            .ok_or_else(|| ParamError::invalid(file, "rows", "the line cannot be fitted"))?;
+        Ok(LineOffsets {
+            name: file_stem(file),
+            spline: Some(fit.fit(&n)),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An oval of two straights and two half circles, surveyed every `step` m with
+    /// a deterministic wobble, written in the racetrack-database format.
+    pub(crate) fn oval_csv(radius: f64, straight: f64, step: f64, wobble: f64) -> String {
+        let mut out = String::from("# x_m,y_m,w_tr_right_m,w_tr_left_m\n");
+        let l = 2.0 * straight + std::f64::consts::TAU * radius;
+        let n = (l / step).round() as usize;
+        for i in 0..n {
+            let s = i as f64 * l / n as f64;
+            let (x, y, h) = if s < straight {
+                (s, 0.0, 0.0)
+            } else if s < straight + std::f64::consts::PI * radius {
+                let a = (s - straight) / radius;
+                (straight + radius * a.sin(), radius - radius * a.cos(), a)
+            } else if s < 2.0 * straight + std::f64::consts::PI * radius {
+                let u = s - straight - std::f64::consts::PI * radius;
+                (straight - u, 2.0 * radius, std::f64::consts::PI)
+            } else {
+                let a = (s - 2.0 * straight - std::f64::consts::PI * radius) / radius;
+                (
+                    -radius * a.sin(),
+                    radius + radius * a.cos(),
+                    std::f64::consts::PI + a,
+                )
+            };
+            let w = wobble * ((i * 7919 % 13) as f64 / 6.0 - 1.0);
+            let (nx, ny) = (-h.sin(), h.cos());
+            out.push_str(&format!("{},{},5.0,5.0\n", x + w * nx, y + w * ny));
+        }
+        out
+    }
+
+    #[test]
+    fn oval_is_fitted_resampled_and_closed() {
+        let c = Circuit::from_csv("oval.csv", &oval_csv(40.0, 200.0, 5.0, 0.0)).unwrap();
+        let l = 400.0 + std::f64::consts::TAU * 40.0;
+        assert!((c.length_m() - l).abs() < 0.5, "{} vs {l}", c.length_m());
+        assert!((c.turn_rad() - std::f64::consts::TAU).abs() < 1e-9);
+        // Mid-bend the radius is 40 m (smoothing rounds the entries, not the middle).
+        let mid = c.point_at(200.0 + std::f64::consts::FRAC_PI_2 * 40.0);
+        assert!(
+            (1.0 / mid.curvature_per_m - 40.0).abs() < 1.0,
+            "{}",
+            1.0 / mid.curvature_per_m
+        );
+        // Widths stay 5 + 5 where the survey had no noise.
+        let (lo, hi) = c.width_range_m();
+        assert!(lo > 9.8 && hi < 10.2, "{lo}..{hi}");
+        // Two corners, both left, about 180° each.
+        let corners = c.corners();
+        assert_eq!(corners.len(), 2, "{corners:?}");
+        for k in &corners {
+            assert_eq!(k.direction, Side::Left);
+            assert!((k.heading_change_deg - 180.0).abs() < 10.0, "{k:?}");
+            assert!((k.min_radius_m - 40.0).abs() < 3.0, "{k:?}");
+        }
+    }
+
+    #[test]
+    fn noise_is_smoothed_but_the_road_kept() {
+        let c = Circuit::from_csv("oval.csv", &oval_csv(40.0, 200.0, 5.0, 0.1)).unwrap();
+        let f = c.fit_report();
+        assert!(f.max_offset_m < 0.5, "{f:?}");
+        // On the straights the curvature noise is small after smoothing.
+        let worst = c
+            .table()
+            .iter()
+            .filter(|p| p.s_m > 30.0 && p.s_m < 170.0)
+            .map(|p| p.curvature_per_m.abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1.0 / 300.0, "straight curvature {worst}");
+    }
+
+    #[test]
+    fn projection_and_sections_wrap_the_start_line() {
+        let c = Circuit::from_csv("oval.csv", &oval_csv(40.0, 200.0, 5.0, 0.0)).unwrap();
+        let l = c.length_m();
+        let (x, y) = c.world_at(l - 5.0, 1.0);
+        let mut hint = c.nearest_index(x, y);
+        let (s, n) = c.project(x, y, &mut hint);
+        assert!(((s.rem_euclid(l)) - (l - 5.0)).abs() < 0.01, "{s}");
+        assert!((n - 1.0).abs() < 0.01, "{n}");
+        let t = c
+            .section(
+                "oval.csv",
+                &SectionSpec {
+                    from_m: l - 50.0,
+                    to_m: 100.0,
+                    point_b_m: None,
+                },
+            )
+            .unwrap();
+        assert!((t.point_c_m() - 150.0).abs() < 0.2, "{}", t.point_c_m());
+        // The section's s = 50 m is the circuit's start line.
+        let (xa, ya) = t.world_at(50.0, 0.0);
+        let p0 = c.point_at(0.0);
+        assert!(((xa - p0.x_m).powi(2) + (ya - p0.y_m).powi(2)).sqrt() < 0.15);
+        let lap = c.lap("oval.csv").unwrap();
+        assert!((lap.point_c_m() - l).abs() < 0.1);
+    }
+
+    #[test]
+    fn bad_files_are_refused_with_the_row() {
+        let good = oval_csv(40.0, 200.0, 5.0, 0.0);
+        let err = |text: &str| Circuit::from_csv("t.csv", text).unwrap_err().to_string();
+        let few: String = good.lines().take(10).collect::<Vec<_>>().join("\n");
+        assert!(err(&few).contains("too few points"), "{}", err(&few));
+        let nan = good.replacen("5.0,5.0\n", "NaN,5.0\n", 3);
+        let e = err(&nan);
+        assert!(
+            e.contains("t.csv") && e.contains("row 2") && e.contains("w_tr_right_m"),
+            "{e}"
+        );
+        let neg = good.replacen(",5.0\n", ",-1.0\n", 4);
+        assert!(err(&neg).contains("must be positive"), "{}", err(&neg));
+        // Open: drop the last quarter of the points.
+        let n = good.lines().count();
+        let open: String = good.lines().take(n * 3 / 4).collect::<Vec<_>>().join("\n");
+        assert!(err(&open).contains("open"), "{}", err(&open));
+        // Self-intersecting: swap two points far apart.
+        let mut lines: Vec<&str> = good.lines().collect();
+        lines.swap(10, 60);
+        let crossed = lines.join("\n");
+        let e = err(&crossed);
+        assert!(e.contains("crosses itself") || e.contains("hole"), "{e}");
+        let header = good.replacen("w_tr_left_m", "w_left", 1);
+        assert!(
+            err(&header).contains("expected the columns"),
+            "{}",
+            err(&header)
+        );
+    }
+
+    #[test]
+    fn sections_outside_the_lap_are_refused() {
+        let c = Circuit::from_csv("oval.csv", &oval_csv(40.0, 200.0, 5.0, 0.0)).unwrap();
+        let l = c.length_m();
+        for (from, to) in [(-1.0, 50.0), (l + 1.0, 50.0), (10.0, 2.0 * l), (10.0, 15.0)] {
+            let e = c
+                .section(
+                    "s",
+                    &SectionSpec {
+                        from_m: from,
+                        to_m: to,
+                        point_b_m: None,
+                    },
+                )
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("from_m") || e.contains("to_m"),
+                "{from}..{to}: {e}"
+            );
+        }
+    }
+}

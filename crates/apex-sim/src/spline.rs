@@ -1,0 +1,230 @@
+//! Periodic cubic smoothing splines (P-splines) for closed survey lines.
+//!
+//! A closed line sampled with noise — smoothed GPS of a circuit, a racing
+//! line — is fitted coordinate by coordinate as a periodic uniform cubic
+//! B-spline with one knot per data point and a second-difference penalty on
+//! its coefficients (Eilers & Marx, "Flexible smoothing with B-splines and
+//! penalties", Statistical Science 11(2), 1996):
+//!
+//! ```text
+//! minimise  Σᵢ (yᵢ − f(tᵢ))²  +  λ Σⱼ (c_{j−1} − 2 c_j + c_{j+1})²
+//! ```
+//!
+//! The penalty weight is not a free number: it is set from a **cut-off
+//! wavelength** ℓ_c. For evenly spread data (ρ points per knot spacing h) the
+//! fit passes a sinusoid of wavelength ℓ with the gain
+//! `ρ G² / (ρ G² + λ (2 − 2 cos ωh)²)`, `ω = 2π/ℓ`, `G = (2 + cos ωh)/3` (the
+//! cubic B-spline's own response at the knots); λ is chosen so that this gain
+//! is ½ at ℓ_c. Longer features pass almost unchanged (gain > 0.9 beyond
+//! 1.8 ℓ_c), shorter ones — kinks, jitter — are removed. The spline is C²,
+//! so the curvature of a fitted line is continuous.
+//!
+//! The normal equations are cyclic banded (seven diagonals and the corners
+//! that close the loop); they are solved by nalgebra-sparse's sparse
+//! Cholesky, whose fill stays O(M) for this pattern (the closing rows fill
+//! in, nothing else), so a 4 km lap of ~800 points fits in about a millisecond.
+
+use nalgebra::DVector;
+use nalgebra_sparse::factorization::CscCholesky;
+use nalgebra_sparse::{CooMatrix, CscMatrix};
+
+/// A periodic uniform cubic B-spline: `M` coefficients on knots `j h`,
+/// period `M h`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeriodicSpline {
+    coefficients: Vec<f64>,
+    knot_spacing: f64,
+}
+
+/// Basis weights of the four coefficients active at local position τ ∈ [0, 1)
+/// of a knot interval, and of their first and second derivatives (per unit τ).
+#[inline]
+fn basis(tau: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
+    let t2 = tau * tau;
+    let t3 = t2 * tau;
+    let u = 1.0 - tau;
+    (
+        [
+            u * u * u / 6.0,
+            (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
+            (-3.0 * t3 + 3.0 * t2 + 3.0 * tau + 1.0) / 6.0,
+            t3 / 6.0,
+        ],
+        [
+            -u * u / 2.0,
+            (3.0 * t2 - 4.0 * tau) / 2.0,
+            (-3.0 * t2 + 2.0 * tau + 1.0) / 2.0,
+            t2 / 2.0,
+        ],
+        [u, 3.0 * tau - 2.0, -3.0 * tau + 1.0, tau],
+    )
+}
+
+/// Penalty weight λ that puts the fit's half-gain point at `cutoff_wavelength`
+/// for data of `points_per_knot` points per knot spacing `knot_spacing`.
+pub fn penalty_for_cutoff(cutoff_wavelength: f64, knot_spacing: f64, points_per_knot: f64) -> f64 {
+    let wh = std::f64::consts::TAU * knot_spacing / cutoff_wavelength;
+    // Beyond the Nyquist wavelength of the knots (2 h) no cut-off is possible: smooth hard.
+    let wh = wh.min(std::f64::consts::PI);
+    let g = (2.0 + wh.cos()) / 3.0;
+    let d = 2.0 - 2.0 * wh.cos();
+    points_per_knot * g * g / (d * d)
+}
+
+/// Normal-equation system of a periodic fit: its Cholesky factor, reusable for
+/// several coordinates sampled at the same parameters.
+pub struct PeriodicFit {
+    n_knots: usize,
+    knot_spacing: f64,
+    /// Per data point: first coefficient index and the four basis weights.
+    rows: Vec<(usize, [f64; 4])>,
+    cholesky: CscCholesky<f64>,
+}
+
+impl PeriodicFit {
+    /// Sets up the fit of data at parameters `t` (in `[0, period)`) with `n_knots`
+    /// knots and penalty `lambda`. `None` if the system is singular (it is not for
+    /// λ > 0 and at least four points).
+    pub fn new(t: &[f64], period: f64, n_knots: usize, lambda: f64) -> Option<PeriodicFit> {
+        let m = n_knots;
+        if m < 4 || period.is_nan() || period <= 0.0 || lambda.is_nan() || lambda < 0.0 {
+            return None;
+        }
+        let h = period / m as f64;
+        // Triplets; duplicates are summed when the matrix is compressed.
+        let mut a = CooMatrix::<f64>::new(m, m);
+        let mut rows = Vec::with_capacity(t.len());
+        for &ti in t {
+            let u = ti.rem_euclid(period) / h;
+            let k = (u.floor() as usize).min(m - 1);
+            let (w, _, _) = basis(u - k as f64);
+            // Coefficients k−1, k, k+1, k+2 (mod m) are active.
+            let first = (k + m - 1) % m;
+            for (p, wp) in w.iter().enumerate() {
+                for (q, wq) in w.iter().enumerate() {
+                    a.push((first + p) % m, (first + q) % m, wp * wq);
+                }
+            }
+            rows.push((first, w));
+        }
+        // λ DᵀD for the cyclic second difference: rows (1, −2, 1) at j−1, j, j+1.
+        let d = [1.0, -2.0, 1.0];
+        for j in 0..m {
+            let idx = [(j + m - 1) % m, j, (j + 1) % m];
+            for p in 0..3 {
+                for q in 0..3 {
+                    a.push(idx[p], idx[q], lambda * d[p] * d[q]);
+                }
+            }
+        }
+        let cholesky = CscCholesky::factor(&CscMatrix::from(&a)).ok()?;
+        Some(PeriodicFit {
+            n_knots: m,
+            knot_spacing: h,
+            rows,
+            cholesky,
+        })
+    }
+
+    /// The smoothing spline of values `y` (one per parameter given to [`PeriodicFit::new`]).
+    pub fn fit(&self, y: &[f64]) -> PeriodicSpline {
+        let m = self.n_knots;
+        let mut rhs = DVector::<f64>::zeros(m);
+        for (&(first, w), &yi) in self.rows.iter().zip(y) {
+            for (p, wp) in w.iter().enumerate() {
+                rhs[(first + p) % m] += wp * yi;
+            }
+        }
+        let c = self.cholesky.solve(&rhs);
+        PeriodicSpline {
+            coefficients: c.iter().copied().collect(),
+            knot_spacing: self.knot_spacing,
+        }
+    }
+}
+
+impl PeriodicSpline {
+    /// The period of the parameter.
+    pub fn period(&self) -> f64 {
+        self.knot_spacing * self.coefficients.len() as f64
+    }
+
+    /// Value and first and second derivatives at parameter `t` (any real: periodic).
+    #[inline]
+    pub fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let m = self.coefficients.len();
+        let h = self.knot_spacing;
+        let period = self.period();
+        let u = if (0.0..period).contains(&t) {
+            t / h
+        } else {
+            t.rem_euclid(period) / h
+        };
+        let k = (u as usize).min(m - 1);
+        let (w, dw, ddw) = basis(u - k as f64);
+        let first = (k + m - 1) % m;
+        let (mut f, mut df, mut ddf) = (0.0, 0.0, 0.0);
+        for p in 0..4 {
+            let c = self.coefficients[(first + p) % m];
+            f += w[p] * c;
+            df += dw[p] * c;
+            ddf += ddw[p] * c;
+        }
+        (f, df / h, ddf / (h * h))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    fn gain_at(wavelength: f64, cutoff: f64) -> f64 {
+        // 400 points, one per knot, 1 m apart: a sinusoid of the given wavelength.
+        let n = 400;
+        let period = n as f64;
+        let t: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let cycles = (period / wavelength).round();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|&x| (TAU * cycles * x / period).sin())
+            .collect();
+        let lambda = penalty_for_cutoff(period / cycles * (cutoff / wavelength), 1.0, 1.0);
+        let fit = PeriodicFit::new(&t, period, n, lambda).unwrap();
+        let s = fit.fit(&y);
+        // Amplitude of the fitted sinusoid by projection.
+        let mut dot = 0.0;
+        for (&x, &yi) in t.iter().zip(&y) {
+            dot += s.eval(x).0 * yi;
+        }
+        dot / y.iter().map(|v| v * v).sum::<f64>()
+    }
+
+    #[test]
+    fn cutoff_sets_half_gain() {
+        let g = gain_at(20.0, 20.0);
+        assert!((g - 0.5).abs() < 0.02, "gain at the cut-off {g}");
+        assert!(gain_at(40.0, 20.0) > 0.9, "long waves pass");
+        assert!(gain_at(8.0, 20.0) < 0.05, "short waves are removed");
+    }
+
+    #[test]
+    fn reproduces_a_circle_with_continuous_derivatives() {
+        let n = 120;
+        let r = 50.0;
+        let period = TAU * r;
+        let t: Vec<f64> = (0..n).map(|i| period * i as f64 / n as f64).collect();
+        let x: Vec<f64> = t.iter().map(|&s| r * (s / r).cos()).collect();
+        let fit = PeriodicFit::new(&t, period, n, 1e-6).unwrap();
+        let sx = fit.fit(&x);
+        for i in 0..500 {
+            let s = period * i as f64 / 500.0;
+            let (f, df, ddf) = sx.eval(s);
+            assert!((f - r * (s / r).cos()).abs() < 1e-3, "{f}");
+            assert!((df + (s / r).sin()).abs() < 1e-3, "{df}");
+            assert!((ddf + (s / r).cos() / r).abs() < 1e-3, "{ddf}");
+        }
+        // Periodic: the same value one period on.
+        assert!((sx.eval(3.0).0 - sx.eval(3.0 + period).0).abs() < 1e-12);
+    }
+}
