@@ -59,6 +59,8 @@ pub struct SmoothingRule {
     pub cutoff_wavelength_m: f64,
     /// Largest distance of the fitted line from a survey point [m].
     pub max_offset_m: f64,
+    /// Half-gain wavelength of the smoothing of a reference line's offsets n(s) [m].
+    pub line_cutoff_wavelength_m: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,6 +121,12 @@ impl CircuitSettings {
             self.smoothing.max_offset_m,
             0.01,
             50.0,
+        )?;
+        check(
+            "smoothing.line_cutoff_wavelength_m",
+            self.smoothing.line_cutoff_wavelength_m,
+            0.5,
+            500.0,
         )?;
         check(
             "corners.filter_window_m",
@@ -412,19 +420,86 @@ const GAUSS5: [(f64, f64); 5] = [
     (0.953_089_922_969_332, 0.118_463_442_528_095),
 ];
 
-/// A closed curve (x(t), y(t)) fitted by periodic splines.
-struct FittedCurve {
+/// A closed curve (x(t), y(t)) fitted by periodic smoothing splines over its
+/// chord length t, with its arc length tabulated finely enough to resample it.
+#[derive(Debug, Clone)]
+pub struct FittedCurve {
     x: PeriodicSpline,
     y: PeriodicSpline,
+    /// Period of the parameter [m of chord].
+    period: f64,
+    /// Arc length at `t = g · period / grid_s.len()-1` (SUB steps per knot interval).
+    grid_s: Vec<f64>,
 }
 
+/// One sample of a fitted curve, evenly spaced in its arc length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurveSample {
+    /// Arc length from the curve's first point [m].
+    pub s_m: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Heading [rad], continuous along the samples.
+    pub heading_rad: f64,
+    pub curvature_per_m: f64,
+}
+
+/// Sub-steps of the arc-length table per knot interval.
+const ARC_SUB: usize = 16;
+
 impl FittedCurve {
+    /// Fits a closed polyline with one knot per point and the half-gain
+    /// wavelength `cutoff_m`. `None` if it cannot be fitted.
+    pub fn fit(pts: &[[f64; 2]], cutoff_m: f64) -> Option<FittedCurve> {
+        let n = pts.len();
+        let mut t = Vec::with_capacity(n);
+        let mut acc = 0.0;
+        for i in 0..n {
+            t.push(acc);
+            let j = (i + 1) % n;
+            acc += ((pts[j][0] - pts[i][0]).powi(2) + (pts[j][1] - pts[i][1]).powi(2)).sqrt();
+        }
+        let period = acc;
+        let h = period / n as f64;
+        let lambda = penalty_for_cutoff(cutoff_m, h, 1.0);
+        let fit = PeriodicFit::new(&t, period, n, lambda)?;
+        let xs: Vec<f64> = pts.iter().map(|p| p[0]).collect();
+        let ys: Vec<f64> = pts.iter().map(|p| p[1]).collect();
+        let mut curve = FittedCurve {
+            x: fit.fit(&xs),
+            y: fit.fit(&ys),
+            period,
+            grid_s: Vec::new(),
+        };
+        let steps = n * ARC_SUB;
+        let dt = period / steps as f64;
+        let mut grid_s = Vec::with_capacity(steps + 1);
+        grid_s.push(0.0);
+        for g in 0..steps {
+            let a = g as f64 * dt;
+            grid_s.push(grid_s[g] + curve.arc(a, a + dt));
+        }
+        curve.grid_s = grid_s;
+        Some(curve)
+    }
+
+    /// The chord-length parameter of the i-th of `n` evenly fitted points.
+    fn dt(&self) -> f64 {
+        self.period / (self.grid_s.len() - 1) as f64
+    }
+
+    /// Arc length of the curve [m].
+    pub fn length_m(&self) -> f64 {
+        self.grid_s[self.grid_s.len() - 1]
+    }
+
     fn speed(&self, t: f64) -> f64 {
         let (_, dx, _) = self.x.eval(t);
         let (_, dy, _) = self.y.eval(t);
         (dx * dx + dy * dy).sqrt()
     }
-    /// Arc length from `a` to `b` (within one knot interval or a few).
+
+    /// Arc length from `a` to `b` (close together: within a sub-step or a few).
     fn arc(&self, a: f64, b: f64) -> f64 {
         let h = b - a;
         GAUSS5
@@ -433,6 +508,76 @@ impl FittedCurve {
             .sum::<f64>()
             * h
     }
+
+    /// Arc length at parameter `t` ∈ [0, period).
+    fn s_of_t(&self, t: f64) -> f64 {
+        let dt = self.dt();
+        let g = ((t / dt).floor() as usize).min(self.grid_s.len() - 2);
+        self.grid_s[g] + self.arc(g as f64 * dt, t)
+    }
+
+    /// Position, first and second derivatives at parameter `t`.
+    fn eval(&self, t: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let (x, dx, ddx) = self.x.eval(t);
+        let (y, dy, ddy) = self.y.eval(t);
+        ([x, y], [dx, dy], [ddx, ddy])
+    }
+
+    /// Offset of a point from the curve at parameter `t`, along its left normal [m],
+    /// and its distance from it.
+    fn offset_of(&self, t: f64, p: [f64; 2]) -> (f64, f64) {
+        let (c, d, _) = self.eval(t);
+        let v = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-12);
+        let (ex, ey) = (p[0] - c[0], p[1] - c[1]);
+        ((-d[1] * ex + d[0] * ey) / v, (ex * ex + ey * ey).sqrt())
+    }
+
+    /// `count` samples evenly spaced in arc length over one lap of the curve,
+    /// with heading and curvature from the spline's derivatives.
+    pub fn resample(&self, count: usize) -> Vec<CurveSample> {
+        let length = self.length_m();
+        let spacing = length / count as f64;
+        let dt = self.dt();
+        let last = self.grid_s.len() - 2;
+        let mut out = Vec::with_capacity(count);
+        let mut j = 0usize;
+        let mut heading_prev: Option<f64> = None;
+        for k in 0..count {
+            let target = k as f64 * spacing;
+            while j < last && self.grid_s[j + 1] <= target {
+                j += 1;
+            }
+            let a = j as f64 * dt;
+            let span = (self.grid_s[j + 1] - self.grid_s[j]).max(1e-12);
+            let mut ti = a + dt * (target - self.grid_s[j]) / span;
+            // The linear guess is within ~1e-5 m on a sub-step this short; one Newton
+            // step brings it to rounding.
+            let err = self.grid_s[j] + self.arc(a, ti) - target;
+            ti -= err / self.speed(ti).max(1e-9);
+            let (p, d, dd) = self.eval(ti);
+            let v2 = d[0] * d[0] + d[1] * d[1];
+            let raw = d[1].atan2(d[0]);
+            let heading = match heading_prev {
+                None => raw,
+                Some(prev) => prev + wrap(raw - prev),
+            };
+            heading_prev = Some(heading);
+            out.push(CurveSample {
+                s_m: target,
+                x_m: p[0],
+                y_m: p[1],
+                heading_rad: heading,
+                curvature_per_m: (d[0] * dd[1] - d[1] * dd[0]) / (v2 * v2.sqrt()).max(1e-12),
+            });
+        }
+        out
+    }
+}
+
+/// Total heading change over a closed run of samples (from the last back to the first).
+fn total_turn(samples: &[CurveSample]) -> f64 {
+    let last = samples[samples.len() - 1].heading_rad;
+    last + wrap(samples[0].heading_rad - last) - samples[0].heading_rad
 }
 
 impl Circuit {
@@ -492,57 +637,25 @@ impl Circuit {
         settings: CircuitSettings,
     ) -> Result<Circuit, ParamError> {
         let n = pts.len();
-        // Chord-length parameter.
-        let mut t = Vec::with_capacity(n);
-        let mut acc = 0.0;
-        for i in 0..n {
-            t.push(acc);
-            let j = (i + 1) % n;
-            acc += ((pts[j][0] - pts[i][0]).powi(2) + (pts[j][1] - pts[i][1]).powi(2)).sqrt();
-        }
-        let period = acc;
-        let h = period / n as f64;
-        let lambda = penalty_for_cutoff(settings.smoothing.cutoff_wavelength_m, h, 1.0);
-        let fit = PeriodicFit::new(&t, period, n, lambda)
+        let curve = FittedCurve::fit(pts, settings.smoothing.cutoff_wavelength_m)
             .ok_or_else(|| ParamError::invalid(file, "rows", "the centre line cannot be fitted"))?;
-        let xs: Vec<f64> = pts.iter().map(|p| p[0]).collect();
-        let ys: Vec<f64> = pts.iter().map(|p| p[1]).collect();
-        let curve = FittedCurve {
-            x: fit.fit(&xs),
-            y: fit.fit(&ys),
-        };
+        let length = curve.length_m();
+        let h = curve.period / n as f64;
 
-        // Offsets of the survey points from the fitted line (left positive), and the
-        // arc length of each point's parameter.
-        // Arc length on a fine grid of the parameter (SUB steps per knot interval).
-        const SUB: usize = 16;
-        let dt = h / SUB as f64;
-        let mut grid_s = Vec::with_capacity(n * SUB + 1);
-        grid_s.push(0.0);
-        for g in 0..n * SUB {
-            let a = g as f64 * dt;
-            grid_s.push(grid_s[g] + curve.arc(a, a + dt));
-        }
-        let length = grid_s[n * SUB];
-        let s_of_t = |ti: f64| {
-            let g = ((ti / dt).floor() as usize).min(n * SUB - 1);
-            grid_s[g] + curve.arc(g as f64 * dt, ti)
-        };
-        let mut offsets = Vec::with_capacity(n);
+        // Offsets of the survey points from the fitted line (left positive), at the arc
+        // length of each point's parameter.
+        let mut edge: Vec<(f64, f64, f64)> = Vec::with_capacity(n);
         let mut worst = (0.0_f64, 0usize);
         let mut sum_sq = 0.0;
-        for (i, &ti) in t.iter().enumerate() {
-            let (x, dx, _) = curve.x.eval(ti);
-            let (y, dy, _) = curve.y.eval(ti);
-            let v = (dx * dx + dy * dy).sqrt().max(1e-12);
-            let (ex, ey) = (pts[i][0] - x, pts[i][1] - y);
-            let normal = (-dy * ex + dx * ey) / v;
-            let dist = (ex * ex + ey * ey).sqrt();
+        for (i, p) in pts.iter().enumerate() {
+            let ti = i as f64 * h;
+            let (normal, dist) = curve.offset_of(ti, *p);
             sum_sq += dist * dist;
             if dist > worst.0 {
                 worst = (dist, i);
             }
-            offsets.push((s_of_t(ti), normal));
+            let (wr, wl) = widths[i];
+            edge.push((curve.s_of_t(ti), wl + normal, wr - normal));
         }
         if worst.0 > settings.smoothing.max_offset_m {
             return Err(ParamError::invalid(
@@ -555,12 +668,6 @@ impl Circuit {
                 ),
             ));
         }
-        // Edge distances from the fitted line at each survey point's s.
-        let edge: Vec<(f64, f64, f64)> = offsets
-            .iter()
-            .zip(widths)
-            .map(|(&(s, d), &(wr, wl))| (s, wl + d, wr - d))
-            .collect();
         for (k, &(_, wl, wr)) in edge.iter().enumerate() {
             if !(wl > 0.0 && wr > 0.0) {
                 return Err(ParamError::invalid(
@@ -575,36 +682,14 @@ impl Circuit {
             }
         }
 
-        // Resample by arc length.
+        // Resample by arc length; the edges linear in s between survey points (periodic).
         let steps = ((length / TABLE_SPACING_M).round() as usize).max(n);
         let spacing = length / steps as f64;
+        let samples = curve.resample(steps);
         let mut table = Vec::with_capacity(steps);
-        let mut j = 0usize;
-        let mut heading_prev: Option<f64> = None;
-        let mut e = 0usize; // edge bracket index
-        for k in 0..steps {
-            let target = k as f64 * spacing;
-            while j + 1 < n * SUB && grid_s[j + 1] <= target {
-                j += 1;
-            }
-            let a = j as f64 * dt;
-            let span = (grid_s[j + 1] - grid_s[j]).max(1e-12);
-            let mut ti = a + dt * (target - grid_s[j]) / span;
-            // The linear guess is within ~1e-5 m on a sub-step this short; one Newton
-            // step brings it to rounding.
-            let err = grid_s[j] + curve.arc(a, ti) - target;
-            ti -= err / curve.speed(ti).max(1e-9);
-            let (x, dx, ddx) = curve.x.eval(ti);
-            let (y, dy, ddy) = curve.y.eval(ti);
-            let v2 = dx * dx + dy * dy;
-            let raw = dy.atan2(dx);
-            let heading = match heading_prev {
-                None => raw,
-                Some(prev) => prev + wrap(raw - prev),
-            };
-            heading_prev = Some(heading);
-            let curvature = (dx * ddy - dy * ddx) / (v2 * v2.sqrt()).max(1e-12);
-            // Edges: linear in s between survey points (periodic).
+        let mut e = 0usize;
+        for c in &samples {
+            let target = c.s_m;
             while e + 1 < n && edge[e + 1].0 <= target {
                 e += 1;
             }
@@ -614,27 +699,18 @@ impl Circuit {
             } else {
                 (edge[0].0 + length, edge[0].1, edge[0].2)
             };
-            let (s0, l0, r0) = if target < s0 {
-                // Before the first survey point's s (it is 0, so only by rounding).
-                (edge[n - 1].0 - length, edge[n - 1].1, edge[n - 1].2)
-            } else {
-                (s0, l0, r0)
-            };
             let f = ((target - s0) / (s1 - s0).max(1e-12)).clamp(0.0, 1.0);
             table.push(CentrePoint {
                 s_m: target,
-                x_m: x,
-                y_m: y,
-                heading_rad: heading,
-                curvature_per_m: curvature,
+                x_m: c.x_m,
+                y_m: c.y_m,
+                heading_rad: c.heading_rad,
+                curvature_per_m: c.curvature_per_m,
                 width_left_m: l0 + f * (l1 - l0),
                 width_right_m: r0 + f * (r1 - r0),
             });
         }
-        // Heading turned over the lap: from the last sample back to the first.
-        let last = table[steps - 1].heading_rad;
-        let closing = last + wrap(table[0].heading_rad - last);
-        let turn = closing - table[0].heading_rad;
+        let turn = total_turn(&samples);
         if (turn.abs() - std::f64::consts::TAU).abs() > 0.5 {
             return Err(ParamError::invalid(
                 file,
@@ -1058,122 +1134,46 @@ fn file_stem(file: &str) -> String {
     base.strip_suffix(".csv").unwrap_or(base).to_string()
 }
 
-/// A reference line as lateral offsets n(s) from a circuit's centre line:
-/// periodic, smooth (a cubic spline, so n, n′ and n″ are continuous).
+/// A reference line round a circuit: its centre line, or a closed curve of
+/// its own (a racing line) fitted as the centre line is, so that its
+/// curvature comes from a spline and not from differences of noisy points.
 #[derive(Debug, Clone)]
-pub struct LineOffsets {
-    pub name: String,
-    spline: Option<PeriodicSpline>,
+pub enum ReferenceLine {
+    Centre,
+    Curve { name: String, curve: FittedCurve },
 }
 
-impl LineOffsets {
-    /// The centre line itself (n ≡ 0).
-    pub fn centre() -> LineOffsets {
-        LineOffsets {
-            name: "centre line".into(),
-            spline: None,
+/// Sample spacing of a reference line along its own arc length [m].
+const LINE_SAMPLE_M: f64 = 0.25;
+
+impl ReferenceLine {
+    pub fn name(&self) -> &str {
+        match self {
+            ReferenceLine::Centre => "centre line",
+            ReferenceLine::Curve { name, .. } => name,
         }
     }
 
-    /// Offset and its first two derivatives with respect to s at lap position `s`.
-    #[inline]
-    pub fn eval(&self, s_m: f64) -> (f64, f64, f64) {
-        self.spline
-            .as_ref()
-            .map_or((0.0, 0.0, 0.0), |sp| sp.eval(s_m))
-    }
-
     /// A racing line in the racetrack-database format (`# x_m,y_m`, closed, in
-    /// driving order), projected onto the circuit's centre line and fitted as a
-    /// smooth periodic n(s) (the same smoothing rule as the centre line).
+    /// driving order), fitted with the circuit's line smoothing rule.
     pub fn from_raceline_csv(
         circuit: &Circuit,
         file: &str,
         text: &str,
-    ) -> Result<LineOffsets, ParamError> {
+    ) -> Result<ReferenceLine, ParamError> {
         let rows = parse_rows(file, text, &["x_m", "y_m"])?;
         let (pts, lines, _) = closed_polyline(file, &rows)?;
-        let l = circuit.length_m();
-        let mut hint = circuit.nearest_index(pts[0][0], pts[0][1]);
-        let mut s_n: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
-        for (k, p) in pts.iter().enumerate() {
-            let (s, n) = circuit.project(p[0], p[1], &mut hint);
-            let (wl, wr) = {
-                let q = circuit.point_at(s);
-                (q.width_left_m, q.width_right_m)
-            };
-            if n > wl + 0.5 || -n > wr + 0.5 {
-                return Err(ParamError::invalid(
-                    file,
-                    "rows",
-                    format!(
-                        "row {}: the line is {:.1} m off the centre line there, outside the road",
-                        lines[k],
-                        n.abs()
-                    ),
-                ));
-            }
-            s_n.push((s, n));
-        }
-        // The projected s must run once round the lap, forwards.
-        let s0 = s_n[0].0;
-        for k in 1..s_n.len() {
-            if s_n[k].0 <= s_n[k - 1].0 {
-                return Err(ParamError::invalid(
-                    file,
-                    "rows",
-                    format!(
-                        "row {}: the line runs backwards along the circuit (is it in driving order?)",
-                        lines[k]
-                    ),
-                ));
-            }
-        }
-        let span = s_n[s_n.len() - 1].0 - s0;
-        if !(span > 0.8 * l && span < l) {
-            return Err(ParamError::invalid(
-                file,
-                "rows",
-                format!(
-                    "the line covers {span:.0} m of the {l:.0} m lap: it is not a line round this circuit"
-                ),
-            ));
-        }
-        let t: Vec<f64> = s_n.iter().map(|p| (p.0).rem_euclid(l)).collect();
-        let n: Vec<f64> = s_n.iter().map(|p| p.1).collect();
-        let knots = ((l / (l / pts.len() as f64)).round() as usize).max(8);
-        let h = l / knots as f64;
-        let lambda = penalty_for_cutoff(
-            circuit.settings().smoothing.cutoff_wavelength_m,
-            h,
-            pts.len() as f64 / knots as f64,
-        );
-        let fit = PeriodicFit::new(&t, l, knots, lambda)
-            .ok_or_else(|| ParamError::invalid(file, "rows", "the line cannot be fitted"))?;
-        Ok(LineOffsets {
-            name: file_stem(file),
-            spline: Some(fit.fit(&n)),
-        })
+        Self::from_points(circuit, file, &file_stem(file), &pts, &lines)
     }
 
-    /// Offsets given directly: `# s_m,n_m` rows along the circuit (closed,
-    /// increasing s in [0, L)).
+    /// A line given as offsets from the centre line: `# s_m,n_m` rows (s
+    /// increasing within [0, L), n positive to the left).
     pub fn from_offsets_csv(
         circuit: &Circuit,
         file: &str,
         text: &str,
-    ) -> Result<LineOffsets, ParamError> {
+    ) -> Result<ReferenceLine, ParamError> {
         let rows = parse_rows(file, text, &["s_m", "n_m"])?;
-        if rows.len() < 4 {
-            return Err(ParamError::invalid(
-                file,
-                "rows",
-                format!(
-                    "too few points: {} (an offset line needs at least 4)",
-                    rows.len()
-                ),
-            ));
-        }
         let l = circuit.length_m();
         for w in rows.windows(2) {
             if w[1].values[0] <= w[0].values[0] {
@@ -1185,7 +1185,7 @@ impl LineOffsets {
             }
         }
         for r in &rows {
-            let (s, n) = (r.values[0], r.values[1]);
+            let s = r.values[0];
             if !(0.0..l).contains(&s) {
                 return Err(ParamError::invalid(
                     file,
@@ -1193,24 +1193,211 @@ impl LineOffsets {
                     format!("row {}: {s} m is outside the lap [0, {l:.1}) m", r.line),
                 ));
             }
+        }
+        let pts: Vec<[f64; 2]> = rows
+            .iter()
+            .map(|r| {
+                let (x, y) = circuit.world_at(r.values[0], r.values[1]);
+                [x, y]
+            })
+            .collect();
+        let lines: Vec<usize> = rows.iter().map(|r| r.line).collect();
+        if pts.len() < MIN_POINTS {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "too few points: {} (a line needs at least {MIN_POINTS})",
+                    pts.len()
+                ),
+            ));
+        }
+        Self::from_points(circuit, file, &file_stem(file), &pts, &lines)
+    }
+
+    /// Checks a closed line against the circuit (on the road, forward, once
+    /// round) and fits it.
+    fn from_points(
+        circuit: &Circuit,
+        file: &str,
+        name: &str,
+        pts: &[[f64; 2]],
+        lines: &[usize],
+    ) -> Result<ReferenceLine, ParamError> {
+        let l = circuit.length_m();
+        let mut hint = circuit.nearest_index(pts[0][0], pts[0][1]);
+        let mut prev_s = f64::NEG_INFINITY;
+        let first_s = circuit.project(pts[0][0], pts[0][1], &mut hint.clone()).0;
+        for (k, p) in pts.iter().enumerate() {
+            let (s, n) = circuit.project(p[0], p[1], &mut hint);
             let q = circuit.point_at(s);
-            if n > q.width_left_m || -n > q.width_right_m {
+            if n > q.width_left_m + 0.5 || -n > q.width_right_m + 0.5 {
                 return Err(ParamError::invalid(
                     file,
-                    "n_m",
-                    format!("row {}: {n} m is off the road there", r.line),
+                    "rows",
+                    format!(
+                        "row {}: the line is {:.1} m off the centre line there, outside the road",
+                        lines[k],
+                        n.abs()
+                    ),
                 ));
             }
+            if s <= prev_s {
+                return Err(ParamError::invalid(
+                    file,
+                    "rows",
+                    format!(
+                        "row {}: the line runs backwards along the circuit (is it in driving order?)",
+                        lines[k]
+                    ),
+                ));
+            }
+            prev_s = s;
         }
-        let t: Vec<f64> = rows.iter().map(|r| r.values[0]).collect();
-        let n: Vec<f64> = rows.iter().map(|r| r.values[1]).collect();
-        let knots = rows.len().max(8);
-        let fit = PeriodicFit::new(&t, l, knots, 1e-6)
+        let span = prev_s - first_s;
+        if !(span > 0.8 * l && span < l) {
+            return Err(ParamError::invalid(
+                file,
+                "rows",
+                format!(
+                    "the line covers {span:.0} m of the {l:.0} m lap: it is not a line round this circuit"
+                ),
+            ));
+        }
+        let curve = FittedCurve::fit(pts, circuit.settings().smoothing.line_cutoff_wavelength_m)
             .ok_or_else(|| ParamError::invalid(file, "rows", "the line cannot be fitted"))?;
-        Ok(LineOffsets {
-            name: file_stem(file),
-            spline: Some(fit.fit(&n)),
+        Ok(ReferenceLine::Curve {
+            name: name.to_string(),
+            curve,
         })
+    }
+
+    /// Samples of the line every ~[`LINE_SAMPLE_M`] of its own length, each
+    /// with its place on the circuit: `(sample, s, n)`, s increasing from the
+    /// first sample at or past the start line, the sample's own arc length and
+    /// heading continuous from there.
+    pub fn on_circuit(&self, circuit: &Circuit) -> Vec<(CurveSample, f64, f64)> {
+        match self {
+            ReferenceLine::Centre => circuit
+                .table()
+                .iter()
+                .map(|p| {
+                    (
+                        CurveSample {
+                            s_m: p.s_m,
+                            x_m: p.x_m,
+                            y_m: p.y_m,
+                            heading_rad: p.heading_rad,
+                            curvature_per_m: p.curvature_per_m,
+                        },
+                        p.s_m,
+                        0.0,
+                    )
+                })
+                .collect(),
+            ReferenceLine::Curve { curve, .. } => {
+                let count = ((curve.length_m() / LINE_SAMPLE_M).round() as usize).max(8);
+                let samples = curve.resample(count);
+                let mut hint = circuit.nearest_index(samples[0].x_m, samples[0].y_m);
+                let mut placed: Vec<(CurveSample, f64, f64)> = samples
+                    .into_iter()
+                    .map(|c| {
+                        let (s, n) = circuit.project(c.x_m, c.y_m, &mut hint);
+                        (c, s, n)
+                    })
+                    .collect();
+                // Rotate so that the samples start at the start line, s increasing from 0.
+                let l = circuit.length_m();
+                let base = placed[0].1.div_euclid(l) * l;
+                for p in &mut placed {
+                    p.1 -= base;
+                }
+                let first = placed.iter().position(|p| p.1 >= l).unwrap_or(placed.len());
+                for p in &mut placed[first..] {
+                    p.1 -= l;
+                }
+                placed.rotate_left(first);
+                // Heading and arc length continuous across the seam of the rotation.
+                let length = curve.length_m();
+                let (h0, d0) = (placed[0].0.heading_rad, placed[0].0.s_m);
+                let mut prev_h = h0;
+                for p in &mut placed {
+                    p.0.heading_rad = prev_h + wrap(p.0.heading_rad - prev_h);
+                    prev_h = p.0.heading_rad;
+                    p.0.s_m = (p.0.s_m - d0).rem_euclid(length);
+                }
+                placed
+            }
+        }
+    }
+
+    /// The same line kept at least `keep_m` inside each edge.
+    ///
+    /// Clamping the line to the edges would put kinks in it (curvature spikes
+    /// that a QSS calculation reads as corners). Instead, if the line comes
+    /// closer than `keep_m` anywhere, its offset from the middle of the road is
+    /// scaled down everywhere by one factor, `(W/2 − k) / (W/2 − c)` of the
+    /// local half-width W/2 with c the line's smallest clearance over the lap:
+    /// the line keeps its shape, its closest point comes to k, and it stays as
+    /// smooth as the road's widths. It is then fitted again with the line
+    /// smoothing rule; smoothing rounds a tight apex inwards, so the clearance
+    /// of the fit is measured and k raised by what it lost, a few times over.
+    pub fn kept_inside(&self, circuit: &Circuit, keep_m: f64) -> ReferenceLine {
+        let ReferenceLine::Curve { name, .. } = self else {
+            return self.clone();
+        };
+        let placed = self.on_circuit(circuit);
+        let clearance_of = |placed: &[(CurveSample, f64, f64)]| {
+            placed
+                .iter()
+                .map(|&(_, s, n)| {
+                    let q = circuit.point_at(s);
+                    (q.width_left_m - n).min(q.width_right_m + n)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let clearance = clearance_of(&placed);
+        if clearance >= keep_m {
+            return self.clone();
+        }
+        // Every metre of the line is enough for the refit.
+        let stride = ((1.0 / LINE_SAMPLE_M).round() as usize).max(1);
+        let mut target = keep_m;
+        let mut best = self.clone();
+        for _ in 0..5 {
+            let pts: Vec<[f64; 2]> = placed
+                .iter()
+                .step_by(stride)
+                .map(|&(_, s, n)| {
+                    let q = circuit.point_at(s);
+                    let middle = 0.5 * (q.width_left_m - q.width_right_m);
+                    let half = 0.5 * (q.width_left_m + q.width_right_m);
+                    let n = if half > target {
+                        let factor = (half - target) / (half - clearance).max(1e-6);
+                        middle + (n - middle) * factor.clamp(0.0, 1.0)
+                    } else {
+                        middle
+                    };
+                    let (x, y) = circuit.world_at(s, n);
+                    [x, y]
+                })
+                .collect();
+            let Some(curve) =
+                FittedCurve::fit(&pts, circuit.settings().smoothing.line_cutoff_wavelength_m)
+            else {
+                break;
+            };
+            best = ReferenceLine::Curve {
+                name: name.clone(),
+                curve,
+            };
+            let got = clearance_of(&best.on_circuit(circuit));
+            if got >= keep_m - 0.01 {
+                break;
+            }
+            target += keep_m - got;
+        }
+        best
     }
 }
 

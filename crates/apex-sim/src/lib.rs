@@ -22,9 +22,14 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod circuit;
+pub mod closed_loop;
 pub mod driver;
+pub mod envelope;
+pub mod lap;
+pub mod line;
 pub mod model;
 pub mod params;
+pub mod qss;
 pub mod sim;
 pub mod spline;
 pub mod track;
@@ -91,13 +96,17 @@ pub mod defaults {
     pub const TRACK_TOML: &str = include_str!("../../../data/tracks/opening_corner_rh.toml");
     /// `data/drivers/baseline.toml`.
     pub const DRIVER_TOML: &str = include_str!("../../../data/drivers/baseline.toml");
+    /// `data/drivers/closed_loop.toml`: the closed-loop driver of circuits.
+    pub const CLOSED_LOOP_DRIVER_TOML: &str =
+        include_str!("../../../data/drivers/closed_loop.toml");
     /// `data/tracks/circuit.toml`: how surveyed circuits are imported and cut into sections.
     pub const CIRCUIT_SETTINGS_TOML: &str = include_str!("../../../data/tracks/circuit.toml");
     /// File names under which `apex defaults export` writes them.
-    pub const FILES: [(&str, &str); 4] = [
+    pub const FILES: [(&str, &str); 5] = [
         ("vehicle.toml", VEHICLE_TOML),
         ("track.toml", TRACK_TOML),
         ("driver.toml", DRIVER_TOML),
+        ("closed_loop.toml", CLOSED_LOOP_DRIVER_TOML),
         ("circuit.toml", CIRCUIT_SETTINGS_TOML),
     ];
 }

@@ -285,6 +285,59 @@ impl Vehicle {
         }
     }
 
+    /// The forward gear with the most full-load force at the wheels at road
+    /// speed `speed_ms` whose engine speed stays at or below `max_rpm` (the
+    /// top gear if none does): the gear a driver picks for acceleration.
+    /// Engine speed from the rolling radius at static load, clutch closed.
+    pub fn gear_for_speed(&self, speed_ms: f64, max_rpm: f64) -> i8 {
+        let pt = &self.params.powertrain;
+        let wheel_rpm =
+            speed_ms.max(0.0) / self.rolling_radius(0, 0.0) * 30.0 / std::f64::consts::PI;
+        let mut best: Option<(i8, f64)> = None;
+        for (i, &ratio) in pt.overall_ratios.iter().enumerate() {
+            let rpm = wheel_rpm * ratio;
+            if rpm > max_rpm {
+                continue;
+            }
+            let force = self.engine_map(rpm.max(pt.idle_rpm)).0 * ratio;
+            if best.is_none_or(|(_, f)| force > f) {
+                best = Some((i as i8 + 1, force));
+            }
+        }
+        best.map_or(pt.overall_ratios.len() as i8, |(g, _)| g)
+    }
+
+    /// The gear a driver asks for now, engaged in `gear` at `engine_rpm`:
+    /// one up once the engine passes `max_rpm`; otherwise down to the gear of
+    /// [`Vehicle::gear_for_speed`] (with `max_rpm − hysteresis_rpm`) only if
+    /// the engine would turn at most that fast in it. Engine speeds in other
+    /// gears are scaled from the present one, so wheel slip and tyre
+    /// deflection are counted; the hysteresis keeps the choice from hunting.
+    pub fn gear_choice(
+        &self,
+        gear: i8,
+        speed_ms: f64,
+        engine_rpm: f64,
+        max_rpm: f64,
+        hysteresis_rpm: f64,
+    ) -> i8 {
+        let n = self.params.powertrain.overall_ratios.len() as i8;
+        let ratio_now = self.ratio(gear);
+        if gear < 1 || ratio_now <= 0.0 {
+            return self.gear_for_speed(speed_ms, max_rpm - hysteresis_rpm);
+        }
+        let rpm_in = |k: i8| engine_rpm * self.ratio(k) / ratio_now;
+        if engine_rpm > max_rpm {
+            return (gear + 1).min(n);
+        }
+        let g = self.gear_for_speed(speed_ms, max_rpm - hysteresis_rpm);
+        if g > gear || (g < gear && rpm_in(g) <= max_rpm - hysteresis_rpm) {
+            g
+        } else {
+            gear
+        }
+    }
+
     /// Full-load and drag torque at an engine speed [rpm].
     #[inline]
     pub fn engine_map(&self, rpm: f64) -> (f64, f64) {

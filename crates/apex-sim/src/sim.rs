@@ -108,6 +108,9 @@ pub struct Summary {
     pub stopped: Option<StopPoint>,
     /// How far a tyre got beyond the road edge, worst case over A→C [m] (0 on the road).
     pub max_off_road_m: f64,
+    /// Smallest distance of a tyre's outer tread from the road edge over A→C
+    /// [m], negative where it went beyond.
+    pub min_edge_clearance_m: f64,
     pub feasible: bool,
     pub violations: Vec<Violation>,
     pub steps: u64,
@@ -291,6 +294,7 @@ pub fn simulate(
     s[ix::STEER] = first.steering_wheel_rad / p.steering.ratio;
 
     let (pos0, mut hint) = track.project_global(s[ix::X], s[ix::Y]);
+    let mut tyre_hints = [hint; 4];
     let point_b = track.point_b_m();
     let point_c = track.point_c_m();
     let time_cap = track.time_cap_s();
@@ -323,6 +327,7 @@ pub fn simulate(
     let mut b_seen: Option<(f64, f64)> = None;
     let mut stop_reason: Option<Violation> = None;
     let mut stopped_in_wall = false;
+    let mut worst_edge_seen = f64::NEG_INFINITY;
     let max_steps = (time_cap / dt).ceil() as u64 + 1;
     let mut k1 = [0.0; N_STATES];
     let mut k2 = [0.0; N_STATES];
@@ -451,18 +456,31 @@ pub fn simulate(
         let heading_err = wrap_angle(s[ix::YAW] - pos.heading_rad);
         let (she, che) = heading_err.sin_cos();
         let mut worst_edge = f64::NEG_INFINITY;
-        let (width_left, width_right) = track.widths_at(pos.s_m);
-        for i in 0..4 {
-            let n_i = pos.n_m + vehicle.x[i] * she + vehicle.y[i] * che;
-            let beyond = if n_i >= 0.0 {
-                n_i + TYRE_HALF_WIDTH_M - width_left
+        let beyond_edge = |s_m: f64, n_m: f64| {
+            let (width_left, width_right) = track.widths_at(s_m);
+            if n_m >= 0.0 {
+                n_m + TYRE_HALF_WIDTH_M - width_left
             } else {
-                -n_i + TYRE_HALF_WIDTH_M - width_right
-            };
-            worst_edge = worst_edge.max(beyond);
+                -n_m + TYRE_HALF_WIDTH_M - width_right
+            }
+        };
+        if track.projects_tyres() {
+            let (sy, cy) = s[ix::YAW].sin_cos();
+            for i in 0..4 {
+                let xw = s[ix::X] + vehicle.x[i] * cy - vehicle.y[i] * sy;
+                let yw = s[ix::Y] + vehicle.x[i] * sy + vehicle.y[i] * cy;
+                let p = track.project(xw, yw, &mut tyre_hints[i]);
+                worst_edge = worst_edge.max(beyond_edge(p.s_m, p.n_m));
+            }
+        } else {
+            for i in 0..4 {
+                let n_i = pos.n_m + vehicle.x[i] * she + vehicle.y[i] * che;
+                worst_edge = worst_edge.max(beyond_edge(pos.s_m, n_i));
+            }
         }
         if pos.s_m <= point_c && config.enforce_track {
             stats.max_dev = stats.max_dev.max(pos.n_m.abs());
+            worst_edge_seen = worst_edge_seen.max(worst_edge);
             if worst_edge > off_track_worst {
                 off_track_worst = worst_edge;
                 off_track_at = pos.s_m;
@@ -656,6 +674,11 @@ pub fn simulate(
         reached_c: reached,
         stopped,
         max_off_road_m: off_track_worst.max(0.0),
+        min_edge_clearance_m: if worst_edge_seen.is_finite() {
+            -worst_edge_seen
+        } else {
+            0.0
+        },
         feasible: violations.is_empty(),
         violations,
         steps: step,

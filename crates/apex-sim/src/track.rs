@@ -253,6 +253,12 @@ pub struct Track {
     timing_lines_m: Vec<f64>,
     /// The segment file this track was built from, if it was.
     params: Option<TrackParams>,
+    /// The track-limit check projects each tyre onto the centre line. A
+    /// segment track (the paper's corner) keeps the linear estimate from the
+    /// CG's offset and heading, exact enough on its mild curvature and the
+    /// basis of its published numbers; near a tight hairpin's inner edge on a
+    /// circuit (|κ n| close to 1) that estimate is far off.
+    projects_tyres: bool,
     /// Where this section lies on its circuit, if it is one.
     circuit: Option<CircuitWindow>,
 }
@@ -312,7 +318,7 @@ impl Track {
             if !(len.is_finite() && len > 0.0 && len < 10_000.0) {
                 return bad(
                     &format!("segments[{i}].length_m"),
-                    format!("must be positive, got {len}"),
+                    format!("must lie in (0, 10 000) m, got {len}"),
                 );
             }
             let (k0, k1) = (seg.curvature(0.0), seg.curvature(len));
@@ -374,6 +380,7 @@ impl Track {
             gate_limit_m: params.gate_limit_m,
             timing_lines_m: Vec::new(),
             params: Some(params),
+            projects_tyres: false,
             circuit: None,
         }
     }
@@ -432,6 +439,7 @@ impl Track {
             gate_limit_m: layout.gate_limit_m,
             timing_lines_m: layout.timing_lines_m,
             params: None,
+            projects_tyres: true,
             circuit: layout.circuit,
         })
     }
@@ -469,6 +477,17 @@ impl Track {
         Ok(t)
     }
 
+    /// The same track with another time cap [s].
+    pub fn with_time_cap(&self, time_cap_s: f64) -> Result<Track, ParamError> {
+        validate_time_cap(&self.name, time_cap_s)?;
+        let mut t = self.clone();
+        if let Some(p) = &mut t.params {
+            p.time_cap_s = time_cap_s;
+        }
+        t.time_cap_s = time_cap_s;
+        Ok(t)
+    }
+
     /// Arc length of B from A [m].
     pub fn point_b_m(&self) -> f64 {
         self.point_b_m
@@ -495,6 +514,11 @@ impl Track {
     /// Largest offset of the CG from the centre line at B and C [m], if limited.
     pub fn gate_limit_m(&self) -> Option<f64> {
         self.gate_limit_m
+    }
+
+    /// Whether the track-limit check projects each tyre (see the field's doc).
+    pub fn projects_tyres(&self) -> bool {
+        self.projects_tyres
     }
 
     /// Lines whose crossing times a run records (arc lengths from A, increasing).
