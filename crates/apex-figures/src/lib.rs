@@ -7,7 +7,9 @@
 //! command line (files) and the coordinator (the dashboard) draw the very
 //! same figures without the coordinator depending on the CLI.
 
-use apex_plot::{Panel, PlotError, Series, Style, TrackMap};
+use apex_plot::{Colour, LinePattern, MarkerShape, Panel, PlotError, Series, Style, TrackMap};
+use apex_sim::circuit::{Circuit, Corner};
+use apex_sim::qss::QssProfile;
 use apex_sim::track::Side;
 use apex_sim::{TraceRow, Track};
 
@@ -150,6 +152,184 @@ pub fn all(track: &Track, runs: &[Run]) -> Result<Vec<(&'static str, String)>, P
         ("time_histories.svg", time_histories(runs)?),
         ("gg_diagram.svg", gg_diagram(runs)?),
     ])
+}
+
+/// A surveyed circuit on its own: edges, the start line, a mark every
+/// `mark_every_m` along the lap and the corners' numbers at their apexes
+/// (`apex track show`).
+pub fn circuit_map(
+    circuit: &Circuit,
+    corners: &[Corner],
+    mark_every_m: f64,
+) -> Result<String, PlotError> {
+    let l = circuit.length_m();
+    let count = 2000;
+    let samples: Vec<f64> = (0..=count).map(|i| l * i as f64 / count as f64).collect();
+    let along = |side: f64| {
+        samples
+            .iter()
+            .map(|&s| {
+                let p = circuit.point_at(s);
+                let n = if side > 0.0 {
+                    p.width_left_m
+                } else if side < 0.0 {
+                    -p.width_right_m
+                } else {
+                    0.0
+                };
+                circuit.world_at(s, n)
+            })
+            .collect::<Vec<_>>()
+    };
+    let outline = TrackMap {
+        centre: along(0.0),
+        left_edge: along(1.0),
+        right_edge: along(-1.0),
+        curbs: Vec::new(),
+        markers: vec![("S/F".to_string(), circuit.world_at(0.0, 0.0))],
+    };
+    let mark_style =
+        Style::markers(7, MarkerShape::Circle).with_colour(Colour::Rgb(0x33, 0x33, 0x33));
+    let marks: Vec<(String, (f64, f64))> = (1..)
+        .map(|k| k as f64 * mark_every_m)
+        .take_while(|s| *s < l - 0.5 * mark_every_m)
+        .map(|s| (format!("{s:.0} m"), circuit.world_at(s, 0.0)))
+        .collect();
+    let corner_labels: Vec<(String, (f64, f64))> = corners
+        .iter()
+        .map(|c| {
+            // The number sits outside the bend, beyond the outer edge.
+            let p = circuit.point_at(c.apex_m);
+            let n = match c.direction {
+                Side::Left => -(p.width_right_m + 6.0),
+                Side::Right => p.width_left_m + 6.0,
+            };
+            (format!("T{}", c.number), circuit.world_at(c.apex_m, n))
+        })
+        .collect();
+    let paths = vec![
+        Series::new(
+            "distance marks",
+            marks.iter().map(|m| m.1).collect(),
+            mark_style,
+        )
+        .with_annotations(marks),
+        Series::new(
+            "corners",
+            corner_labels.iter().map(|m| m.1).collect(),
+            Style::markers(1, MarkerShape::Square).with_colour(Colour::Palette(5)),
+        )
+        .with_annotations(corner_labels),
+    ];
+    apex_plot::track_map(
+        &format!("{}: {:.0} m, {} corners", circuit.name(), l, corners.len()),
+        &outline,
+        &paths,
+    )
+}
+
+/// Colours of the speed bands of [`lap_map`], slow to fast (viridis-like).
+const SPEED_COLOURS: [(u8, u8, u8); 6] = [
+    (0x44, 0x01, 0x54),
+    (0x41, 0x44, 0x87),
+    (0x2A, 0x78, 0x8E),
+    (0x22, 0xA8, 0x84),
+    (0x7A, 0xD1, 0x51),
+    (0xE8, 0xC8, 0x1C),
+];
+
+/// A run on the track map coloured by speed: the path split into bands of
+/// equal speed range between the run's slowest and fastest points, one
+/// legend entry per band.
+pub fn lap_map(track: &Track, label: &str, trace: &[TraceRow]) -> Result<String, PlotError> {
+    let mut outline = track_outline(track);
+    outline.markers = if track
+        .circuit()
+        .is_some_and(|w| (w.to_m - w.from_m - w.lap_length_m).abs() < 1.0)
+    {
+        vec![("S/F".to_string(), track.world_at(0.0, 0.0))]
+    } else {
+        outline.markers
+    };
+    let (lo, hi) = trace
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
+            (a.min(r.speed_kmh), b.max(r.speed_kmh))
+        });
+    let bands = SPEED_COLOURS.len();
+    let width = ((hi - lo) / bands as f64).max(1e-9);
+    let band_of = |v: f64| (((v - lo) / width).floor() as usize).min(bands - 1);
+    let mut pieces: Vec<(usize, Vec<(f64, f64)>)> = Vec::new();
+    for r in trace {
+        let b = band_of(r.speed_kmh);
+        match pieces.last_mut() {
+            Some((pb, pts)) if *pb == b => pts.push((r.x_m, r.y_m)),
+            Some((_, pts)) => {
+                // Join the bands: the new piece starts where the last one ended.
+                let joint = *pts.last().expect("pieces are never empty");
+                pieces.push((b, vec![joint, (r.x_m, r.y_m)]));
+            }
+            None => pieces.push((b, vec![(r.x_m, r.y_m)])),
+        }
+    }
+    let mut labelled = [false; SPEED_COLOURS.len()];
+    let paths: Vec<Series> = pieces
+        .into_iter()
+        .map(|(b, pts)| {
+            let (r, g, bl) = SPEED_COLOURS[b];
+            let name = if labelled[b] {
+                String::new()
+            } else {
+                labelled[b] = true;
+                format!(
+                    "{:.0}–{:.0} km/h",
+                    lo + b as f64 * width,
+                    lo + (b + 1) as f64 * width
+                )
+            };
+            Series::new(
+                name,
+                pts,
+                Style::solid(0).with_colour(Colour::Rgb(r, g, bl)),
+            )
+        })
+        .collect();
+    apex_plot::track_map(
+        &format!("{label} on {}: speed", track.name()),
+        &outline,
+        &paths,
+    )
+}
+
+/// Speed against distance along the centre line for runs against speed
+/// profiles (the QSS bound, a driver's target).
+pub fn speed_profile(runs: &[Run], profiles: &[(&str, &QssProfile)]) -> Result<String, PlotError> {
+    let mut series: Vec<Series> = profiles
+        .iter()
+        .enumerate()
+        .map(|(i, (label, p))| {
+            let style = if i == 0 {
+                Style::baseline()
+            } else {
+                Style::solid(2 + i).with_line(LinePattern::Dotted)
+            };
+            Series::new(
+                *label,
+                p.points.iter().map(|q| (q.s_m, q.speed_ms * 3.6)).collect(),
+                style,
+            )
+        })
+        .collect();
+    for (i, run) in runs.iter().enumerate() {
+        series.push(
+            Series::line(
+                run.label,
+                run.trace.iter().map(|r| (r.s_m, r.speed_kmh)).collect(),
+            )
+            .with_style(style(run, i)),
+        );
+    }
+    apex_plot::line_chart("Speed along the track", "s [m]", "v [km/h]", &series)
 }
 
 #[cfg(test)]

@@ -60,7 +60,24 @@ fn main() {
         record_interval_s: Some(0.1),
         enforce_track: true,
     };
-    let run = drive_lap(&plan, &sc.vehicle, &env, &driver, &cfg).unwrap();
+    let loops: usize = std::env::var("LOOP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    let mut run = drive_lap(&plan, &sc.vehicle, &env, &driver, &cfg).unwrap();
+    for _ in 1..loops {
+        run = drive_lap(
+            &plan,
+            &sc.vehicle,
+            &env,
+            &driver,
+            &SimConfig {
+                record_interval_s: None,
+                ..cfg
+            },
+        )
+        .unwrap();
+    }
     let t3 = std::time::Instant::now();
     let s = &run.result.summary;
     println!("{name}: L {:.1} m, QSS bound {:.3} s, target {:.3} s; lap {:?} s ({:+.2} %), feasible {}, off road {:.2} m, min {:.1} max {:.1} km/h",

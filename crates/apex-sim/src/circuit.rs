@@ -428,6 +428,8 @@ pub struct FittedCurve {
     y: PeriodicSpline,
     /// Period of the parameter [m of chord].
     period: f64,
+    /// The parameter of each fitted point (its chord length from the first).
+    params: Vec<f64>,
     /// Arc length at `t = g · period / grid_s.len()-1` (SUB steps per knot interval).
     grid_s: Vec<f64>,
 }
@@ -469,6 +471,7 @@ impl FittedCurve {
             x: fit.fit(&xs),
             y: fit.fit(&ys),
             period,
+            params: t,
             grid_s: Vec::new(),
         };
         let steps = n * ARC_SUB;
@@ -640,7 +643,6 @@ impl Circuit {
         let curve = FittedCurve::fit(pts, settings.smoothing.cutoff_wavelength_m)
             .ok_or_else(|| ParamError::invalid(file, "rows", "the centre line cannot be fitted"))?;
         let length = curve.length_m();
-        let h = curve.period / n as f64;
 
         // Offsets of the survey points from the fitted line (left positive), at the arc
         // length of each point's parameter.
@@ -648,7 +650,7 @@ impl Circuit {
         let mut worst = (0.0_f64, 0usize);
         let mut sum_sq = 0.0;
         for (i, p) in pts.iter().enumerate() {
-            let ti = i as f64 * h;
+            let ti = curve.params[i];
             let (normal, dist) = curve.offset_of(ti, *p);
             sum_sq += dist * dist;
             if dist > worst.0 {

@@ -136,6 +136,28 @@ impl Envelope {
         on_grid(&self.braking_ms2, speed_ms)
     }
 
+    /// Whether the tables are whole: equal lengths on the grid, finite, the
+    /// limits positive where the car can go (a check for envelopes read back
+    /// from a cache file).
+    pub fn is_usable(&self) -> bool {
+        let n = self.speeds_ms.len();
+        n >= 2
+            && [&self.lateral_ms2, &self.traction_ms2, &self.braking_ms2]
+                .iter()
+                .all(|t| t.len() == n && t.iter().all(|v| v.is_finite() && *v >= 0.0))
+            && self
+                .speeds_ms
+                .iter()
+                .enumerate()
+                .all(|(i, v)| (*v - i as f64 * GRID_STEP_MS).abs() < 1e-9)
+            && self.lateral_ms2.iter().all(|v| *v > 0.0)
+            && self.braking_ms2.iter().all(|v| *v > 0.0)
+            && self.top_speed_ms.is_finite()
+            && self.top_speed_ms > 0.0
+            && self.kinematic_steer_rad_m.is_finite()
+            && self.understeer_rad_s2_per_m.is_finite()
+    }
+
     /// Distance to stop from `speed_ms` at the envelope's braking limit [m]:
     /// ∫ v dv / a_b(v).
     pub fn stopping_distance_m(&self, speed_ms: f64) -> f64 {
@@ -325,7 +347,9 @@ fn clean_samples(
 
 /// A table on the speed grid from (speed, value) samples: the mean of each
 /// grid cell, empty cells filled linearly between neighbours and held flat
-/// beyond the ends (`extend_to_zero`: beyond the last sample fall linearly to 0).
+/// beyond the ends (`extend_to_zero`: beyond the last sample continue the
+/// slope of the last five cells down to 0, or fall to 0 over three cells if
+/// that slope does not fall).
 fn table_from(samples: &[(f64, f64)], len: usize, extend_to_zero: bool) -> Vec<f64> {
     let mut sum = vec![0.0; len];
     let mut count = vec![0usize; len];
@@ -356,7 +380,18 @@ fn table_from(samples: &[(f64, f64)], len: usize, extend_to_zero: bool) -> Vec<f
             None => {
                 let (k, a) = known[known.len() - 1];
                 if extend_to_zero {
-                    (a * (1.0 - (i - k) as f64 / 3.0)).max(0.0)
+                    let (k0, a0) = known[known.len().saturating_sub(6)];
+                    let slope = if k > k0 {
+                        (a - a0) / (k - k0) as f64
+                    } else {
+                        0.0
+                    };
+                    let d = (i - k) as f64;
+                    if slope < 0.0 {
+                        (a + slope * d).max(0.0)
+                    } else {
+                        (a * (1.0 - d / 3.0)).max(0.0)
+                    }
                 } else {
                     a
                 }

@@ -109,8 +109,9 @@ pub struct Summary {
     /// How far a tyre got beyond the road edge, worst case over A→C [m] (0 on the road).
     pub max_off_road_m: f64,
     /// Smallest distance of a tyre's outer tread from the road edge over A→C
-    /// [m], negative where it went beyond.
+    /// [m], negative where it went beyond, and where (arc length from A) [m].
     pub min_edge_clearance_m: f64,
+    pub min_edge_clearance_at_m: f64,
     pub feasible: bool,
     pub violations: Vec<Violation>,
     pub steps: u64,
@@ -328,6 +329,7 @@ pub fn simulate(
     let mut stop_reason: Option<Violation> = None;
     let mut stopped_in_wall = false;
     let mut worst_edge_seen = f64::NEG_INFINITY;
+    let mut worst_edge_at = 0.0;
     let max_steps = (time_cap / dt).ceil() as u64 + 1;
     let mut k1 = [0.0; N_STATES];
     let mut k2 = [0.0; N_STATES];
@@ -480,7 +482,10 @@ pub fn simulate(
         }
         if pos.s_m <= point_c && config.enforce_track {
             stats.max_dev = stats.max_dev.max(pos.n_m.abs());
-            worst_edge_seen = worst_edge_seen.max(worst_edge);
+            if worst_edge > worst_edge_seen {
+                worst_edge_seen = worst_edge;
+                worst_edge_at = pos.s_m;
+            }
             if worst_edge > off_track_worst {
                 off_track_worst = worst_edge;
                 off_track_at = pos.s_m;
@@ -679,6 +684,7 @@ pub fn simulate(
         } else {
             0.0
         },
+        min_edge_clearance_at_m: worst_edge_at,
         feasible: violations.is_empty(),
         violations,
         steps: step,

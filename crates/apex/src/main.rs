@@ -1,6 +1,8 @@
 //! `apex`: the command line of Apex.
 //!
-//! Subcommands: `simulate` (one manoeuvre → summary, time series, figures),
+//! Subcommands: `simulate` (one manoeuvre → summary, time series, figures;
+//! or a section of a circuit), `track show` and `lap` / `lap qss` (real
+//! circuits),
 //! `defaults export` (the built-in data files, for editing), `optimize`
 //! (a local NSGA-II run), `problem show` (a problem's variables), `serve`
 //! (the HTTP coordinator), `up` (coordinator, workers and dashboard in one
@@ -8,6 +10,7 @@
 //! clients `token create` and `job submit|list|show|front|cancel`. Exit codes: 0 success, 2 bad input (a message names
 //! the file, field and problem), 1 anything else.
 
+mod circuit;
 mod cli_error;
 mod client;
 mod defaults;
@@ -65,6 +68,10 @@ enum Command {
     /// Everything on this machine: coordinator (SQLite), workers on all cores and the dashboard.
     #[command(long_about = up::LONG_ABOUT)]
     Up(up::UpArgs),
+    /// Surveyed circuits: `track show FILE` (length, widths, corners, track.svg).
+    Track(circuit::TrackArgs),
+    /// A flying lap of a circuit with the closed-loop driver, or `lap qss` (the QSS bound).
+    Lap(circuit::LapArgs),
     /// Describe the optimisation problems.
     Problem {
         #[command(subcommand)]
@@ -79,6 +86,8 @@ fn main() {
         Command::Defaults { action } => defaults::run(action),
         Command::Optimize(args) => optimize::run(args),
         Command::Problem { action } => problem::run(action),
+        Command::Track(args) => circuit::track(args),
+        Command::Lap(args) => circuit::lap(args),
         Command::Worker(args) => worker::run(args),
         Command::Token(args) => client::token(args),
         Command::Job(args) => client::job(args),

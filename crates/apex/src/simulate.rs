@@ -17,12 +17,30 @@ pub struct SimulateArgs {
     /// Vehicle file (TOML); default: the built-in Focus ST170.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
-    /// Track file (TOML); default: the built-in right-hand opening corner.
+    /// Track file: a segment track (TOML; default: the built-in right-hand
+    /// opening corner) or a surveyed circuit (`.csv`, with `--section`).
     #[arg(long)]
     pub track: Option<PathBuf>,
-    /// Driver file (TOML); default: the paper's baseline driver.
+    /// Driver file (TOML); default: the paper's baseline driver (a segment
+    /// track) or the closed-loop driver (a circuit).
     #[arg(long)]
     pub driver: Option<PathBuf>,
+    /// On a circuit: the section FROM:TO in metres along the lap (it may wrap
+    /// past the start line), driven by the closed-loop driver.
+    #[arg(long)]
+    pub section: Option<String>,
+    /// On a circuit: the reference line (`centre`, `raceline` or a file).
+    #[arg(long)]
+    pub line: Option<String>,
+    /// On a circuit: import and section rules with the environment (TOML).
+    #[arg(long)]
+    pub circuit_settings: Option<PathBuf>,
+    /// On a circuit: road friction scale μ in place of the settings'.
+    #[arg(long)]
+    pub road_friction: Option<f64>,
+    /// On a circuit: where measured envelopes are kept.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
     /// Decision vector replacing the driver's plan and start offset: a JSON
     /// array of 20 numbers (order: `apex_sim::DECISION_NAMES`, see docs/), or a
     /// path to a file holding one.
@@ -87,6 +105,53 @@ fn parse_decision(arg: &str) -> CliResult<Vec<f64>> {
 }
 
 pub fn run(args: SimulateArgs) -> CliResult {
+    let is_circuit = args
+        .track
+        .as_ref()
+        .and_then(|t| t.extension())
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if is_circuit {
+        let Some(section) = &args.section else {
+            return Err(anyhow!(
+                "--track {}: a circuit needs --section FROM:TO (or use `apex lap` for a whole lap)",
+                args.track
+                    .as_ref()
+                    .map_or(String::new(), |t| t.display().to_string())
+            ))
+            .input_err();
+        };
+        if args.decision.is_some() {
+            return Err(anyhow!(
+                "--decision: a circuit section is driven by the closed-loop driver, not by a decision vector"
+            ))
+            .input_err();
+        }
+        let circuit_args = crate::circuit::CircuitArgs {
+            track: args.track.clone(),
+            line: args.line.clone(),
+            vehicle: args.vehicle.clone(),
+            driver: args.driver.clone(),
+            circuit_settings: args.circuit_settings.clone(),
+            road_friction: args.road_friction,
+            cache: args.cache.clone(),
+            no_cache: false,
+            dt: args.dt,
+        };
+        return crate::circuit::simulate_section(&circuit_args, section, &args.out);
+    }
+    for (flag, given) in [
+        ("--section", args.section.is_some()),
+        ("--line", args.line.is_some()),
+        ("--circuit-settings", args.circuit_settings.is_some()),
+        ("--road-friction", args.road_friction.is_some()),
+    ] {
+        if given {
+            return Err(anyhow!(
+                "{flag} applies to a circuit (--track FILE.csv), not to a segment track"
+            ))
+            .input_err();
+        }
+    }
     let scenario = load_scenario(&args.vehicle, &args.track, &args.driver)?;
     let config = SimConfig {
         dt_s: args.dt,
@@ -112,6 +177,15 @@ pub fn run(args: SimulateArgs) -> CliResult {
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     write_outputs(&args.out, &scenario, &result, wall_ms)?;
     print_summary(&result, wall_ms, &args.out);
+    // A run that went numerically wrong is no result, whatever it wrote.
+    if let Some(v) = result
+        .summary
+        .violations
+        .iter()
+        .find(|v| v.kind == apex_sim::ViolationKind::Diverged)
+    {
+        return Err(anyhow!("the simulation is not valid: {}", v.detail)).runtime_err();
+    }
     Ok(())
 }
 
