@@ -32,6 +32,7 @@ pub mod params;
 pub mod qss;
 pub mod sim;
 pub mod spline;
+pub mod stability;
 pub mod track;
 pub mod tyre;
 

@@ -12,7 +12,7 @@ use apex_sim::closed_loop::ClosedLoopFile;
 use apex_sim::envelope::{self, Envelope};
 use apex_sim::lap::{drive_lap, drive_section, DrivenRun, LapPlan};
 use apex_sim::qss::QssProfile;
-use apex_sim::{defaults, SimConfig, Vehicle, VehicleParams, ViolationKind};
+use apex_sim::{defaults, SimConfig, Vehicle, VehicleParams};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
@@ -472,17 +472,13 @@ fn write_run_files(dir: &Path, run: &DrivenRun, label: &str) -> CliResult {
 }
 
 /// A run that went numerically wrong is not a result: exit 1 after writing it.
-fn refuse_diverged(run: &DrivenRun) -> CliResult {
-    if let Some(v) = run
-        .result
-        .summary
-        .violations
-        .iter()
-        .find(|v| v.kind == ViolationKind::Diverged)
-    {
-        return Err(anyhow!("the simulation is not valid: {}", v.detail)).runtime_err();
-    }
-    Ok(())
+fn refuse_diverged(l: &Loaded, run: &DrivenRun) -> CliResult {
+    crate::simulate::refuse_diverged(
+        &run.result.summary,
+        &l.vehicle,
+        run.track.environment(),
+        l.config.dt_s,
+    )
 }
 
 fn lap_run(args: &CircuitArgs, out: &Path) -> CliResult {
@@ -538,7 +534,7 @@ fn lap_run(args: &CircuitArgs, out: &Path) -> CliResult {
     }
     print_common(&run, wall_ms);
     println!("wrote {}", out.display());
-    refuse_diverged(&run)
+    refuse_diverged(&l, &run)
 }
 
 fn print_common(run: &DrivenRun, wall_ms: f64) {
@@ -629,5 +625,5 @@ pub fn simulate_section(args: &CircuitArgs, section: &str, out: &Path) -> CliRes
     }
     print_common(&run, wall_ms);
     println!("wrote {}", out.display());
-    refuse_diverged(&run)
+    refuse_diverged(&l, &run)
 }

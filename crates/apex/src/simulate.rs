@@ -27,7 +27,7 @@ pub struct SimulateArgs {
     pub driver: Option<PathBuf>,
     /// On a circuit: the section FROM:TO in metres along the lap (it may wrap
     /// past the start line), driven by the closed-loop driver.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub section: Option<String>,
     /// On a circuit: the reference line (`centre`, `raceline` or a file).
     #[arg(long)]
@@ -177,16 +177,44 @@ pub fn run(args: SimulateArgs) -> CliResult {
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     write_outputs(&args.out, &scenario, &result, wall_ms)?;
     print_summary(&result, wall_ms, &args.out);
-    // A run that went numerically wrong is no result, whatever it wrote.
-    if let Some(v) = result
-        .summary
+    refuse_diverged(
+        &result.summary,
+        &scenario.vehicle,
+        scenario.track.environment(),
+        args.dt,
+    )
+}
+
+/// A run that went numerically wrong is no result, whatever it wrote: exit 1,
+/// with the step the car's stiffest mode allows when the step is the cause.
+pub fn refuse_diverged(
+    summary: &apex_sim::Summary,
+    vehicle: &apex_sim::Vehicle,
+    environment: &apex_sim::track::Environment,
+    dt_s: f64,
+) -> CliResult {
+    let Some(v) = summary
         .violations
         .iter()
         .find(|v| v.kind == apex_sim::ViolationKind::Diverged)
-    {
-        return Err(anyhow!("the simulation is not valid: {}", v.detail)).runtime_err();
-    }
-    Ok(())
+    else {
+        return Ok(());
+    };
+    let speed = (summary.start_speed_kmh / 3.6).max(5.0);
+    let advice = apex_sim::stability::step_advice(vehicle, environment, speed, dt_s);
+    let hint = if advice.stable {
+        String::new()
+    } else {
+        format!(
+            "; this car's stiffest mode (λ = {:.0} ± {:.0}i 1/s: {}) needs dt ≤ {:.2} ms, try --dt {:.4}",
+            advice.stiffest.re,
+            advice.stiffest.im.abs(),
+            advice.stiffest.states.join(", "),
+            advice.max_stable_dt_s * 1e3,
+            0.9 * advice.max_stable_dt_s
+        )
+    };
+    Err(anyhow!("the simulation is not valid: {}{hint}", v.detail)).runtime_err()
 }
 
 /// `summary.json`, `timeseries.csv` and the figures.
