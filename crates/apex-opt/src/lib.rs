@@ -97,7 +97,7 @@ pub use driver::{
 pub use evaluation::Evaluation;
 pub use individual::{Archive, Candidate, Individual};
 pub use nsga2::{Nsga2, TellError, TellOutcome};
-pub use problem::Problem;
+pub use problem::{check_reported, Problem, MAX_FAILURE_REASON_BYTES};
 pub use problems::{benchmark_names, problem_by_name};
 pub use settings::{
     MigrationDirection, Sampling, Settings, SettingsError, MAX_DUPLICATE_ATTEMPTS, MIN_ISLAND_SIZE,

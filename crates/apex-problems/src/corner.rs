@@ -36,6 +36,25 @@ const AY_INDEX: usize = 19;
 /// Indices of pedal levels, which must stay within [0, 1].
 const PEDAL_INDICES: [usize; 3] = [9, 11, 15];
 
+/// Smallest integrator step a corner job may ask for [s]: 1 ms, a tenth of
+/// the default. A smaller one buys no accuracy the paper needs (halving the
+/// default step moves the section time by 0.01 ms) and costs in proportion:
+/// `dt_s = 1e-6` once took ~30 s of a coordinator's CPU for the baseline
+/// alone. The largest is the simulator's stability limit,
+/// [`apex_sim::sim::MAX_DT_S`].
+pub const MIN_DT_S: f64 = 0.001;
+/// Largest `deviation_limit_m` [m] (the road itself is 4.5 m wide).
+pub const MAX_DEVIATION_LIMIT_M: f64 = 10.0;
+/// Most vehicle parameters freed as variables.
+pub const MAX_FREED_PARAMETERS: usize = 16;
+/// Largest replacement data file (`vehicle_toml`, `track_toml`, `driver_toml`) [bytes].
+pub const MAX_DATA_FILE_BYTES: usize = 256 * 1024;
+/// Longest centre line of a replacement track [m]: it is sampled every
+/// 0.1 m when built, so length is memory.
+pub const MAX_TRACK_LENGTH_M: f64 = 10_000.0;
+/// Most segments of a replacement track.
+pub const MAX_TRACK_SEGMENTS: usize = 1_000;
+
 /// Options of a corner job (all optional in JSON).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -139,10 +158,14 @@ fn set_path(v: &mut serde_json::Value, path: &str, x: f64) -> bool {
     }
 }
 
-impl CornerProblem {
-    /// Builds the problem: parses the data, runs the baseline, sets the bounds.
-    pub fn new(options: CornerOptions) -> Result<Self, String> {
-        let o = &options;
+impl CornerOptions {
+    /// Checks every option against its documented range
+    /// (`docs/corner-problem.md`) without building anything: no data file is
+    /// built and nothing is simulated, so this is cheap enough to run before
+    /// a job's cost is known. The data files' own fields are checked when
+    /// the problem is built.
+    pub fn validate(&self) -> Result<(), String> {
+        let o = self;
         if !(o.bound_fraction.is_finite() && o.bound_fraction > 0.0 && o.bound_fraction < 1.0) {
             return Err(format!(
                 "bound_fraction must lie in (0, 1), got {}",
@@ -158,12 +181,113 @@ impl CornerProblem {
                 o.start_offset_range_m
             ));
         }
-        if !(o.deviation_limit_m.is_finite() && o.deviation_limit_m > 0.0) {
+        if !(o.deviation_limit_m.is_finite()
+            && o.deviation_limit_m > 0.0
+            && o.deviation_limit_m <= MAX_DEVIATION_LIMIT_M)
+        {
             return Err(format!(
-                "deviation_limit_m must be positive, got {}",
+                "deviation_limit_m must lie in (0, {MAX_DEVIATION_LIMIT_M}] m, got {}",
                 o.deviation_limit_m
             ));
         }
+        let max_dt = apex_sim::sim::MAX_DT_S;
+        if !(o.dt_s.is_finite() && (MIN_DT_S..=max_dt).contains(&o.dt_s)) {
+            return Err(format!(
+                "dt_s must lie in [{MIN_DT_S}, {max_dt}] s, got {}",
+                o.dt_s
+            ));
+        }
+        let [g_lo, g_hi] = o.corner_gears;
+        if !(1 <= g_lo && g_lo <= g_hi && g_hi <= 10) {
+            return Err(format!(
+                "corner_gears must satisfy 1 ≤ low ≤ high ≤ 10, got [{g_lo}, {g_hi}]"
+            ));
+        }
+        if o.vehicle_parameters.len() > MAX_FREED_PARAMETERS {
+            return Err(format!(
+                "vehicle_parameters may free at most {MAX_FREED_PARAMETERS} parameters, got {}",
+                o.vehicle_parameters.len()
+            ));
+        }
+        for (i, path) in o.vehicle_parameters.iter().enumerate() {
+            if path.is_empty() || path.len() > 100 {
+                return Err(format!(
+                    "vehicle_parameters[{i}] must be a dotted path of 1 to 100 bytes"
+                ));
+            }
+            if o.vehicle_parameters[..i].contains(path) {
+                return Err(format!("vehicle_parameters names `{path}` twice"));
+            }
+        }
+        for (field, text) in [
+            ("vehicle_toml", &o.vehicle_toml),
+            ("track_toml", &o.track_toml),
+            ("driver_toml", &o.driver_toml),
+        ] {
+            if text.as_ref().is_some_and(|t| t.len() > MAX_DATA_FILE_BYTES) {
+                return Err(format!(
+                    "{field} is longer than {MAX_DATA_FILE_BYTES} bytes"
+                ));
+            }
+        }
+        self.track_params().map(|_| ())
+    }
+
+    /// The track's parameters, parsed but not built; its size checked
+    /// (a long centre line is a large table once built).
+    fn track_params(&self) -> Result<apex_sim::track::TrackParams, String> {
+        use apex_sim::track::Segment;
+        let text = self
+            .track_toml
+            .as_deref()
+            .unwrap_or(apex_sim::defaults::TRACK_TOML);
+        let params: apex_sim::track::TrackParams =
+            toml::from_str(text).map_err(|e| format!("track_toml: {e}"))?;
+        if params.segments.len() > MAX_TRACK_SEGMENTS {
+            return Err(format!(
+                "track_toml: at most {MAX_TRACK_SEGMENTS} segments, got {}",
+                params.segments.len()
+            ));
+        }
+        let length: f64 = params
+            .segments
+            .iter()
+            .map(|s| match s {
+                Segment::Straight { length_m }
+                | Segment::Arc { length_m, .. }
+                | Segment::Clothoid { length_m, .. } => length_m.abs(),
+            })
+            .sum();
+        if !(length.is_finite() && length <= MAX_TRACK_LENGTH_M) {
+            return Err(format!(
+                "track_toml: the centre line may be at most {MAX_TRACK_LENGTH_M} m long, got {length} m"
+            ));
+        }
+        Ok(params)
+    }
+
+    /// The most integrator steps one evaluation can take: the track's time
+    /// cap over the step (a run ends at C, or at the cap). What a corner
+    /// job's cost is counted in (`crate::evaluation_cost`). Checks the
+    /// options first ([`CornerOptions::validate`]).
+    pub fn max_steps(&self) -> Result<u64, String> {
+        self.validate()?;
+        let cap = self.track_params()?.time_cap_s;
+        if !(cap.is_finite() && cap > 0.0 && cap <= 600.0) {
+            return Err(format!(
+                "track_toml: time_cap_s must lie in (0, 600] s, got {cap}"
+            ));
+        }
+        Ok((cap / self.dt_s).ceil() as u64 + 1)
+    }
+}
+
+impl CornerProblem {
+    /// Builds the problem: checks the options, parses the data, runs the
+    /// baseline, sets the bounds.
+    pub fn new(options: CornerOptions) -> Result<Self, String> {
+        options.validate()?;
+        let o = &options;
         let scenario = Scenario::from_named_toml(
             (
                 "vehicle",
@@ -406,6 +530,17 @@ impl Problem for CornerProblem {
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![1.1, 1.1])
     }
+
+    /// w1 = t / t_base with the run's time at most the track's time cap (plus
+    /// the last step, with a margin of 1 s); w2 = v_base / max(v, 1 km/h), at
+    /// most v_base / 1.
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        let cap = self.scenario.track.params().time_cap_s;
+        Some(vec![
+            (0.0, (cap + 1.0) / self.baseline.section_time_s),
+            (0.0, self.baseline.exit_speed_kmh),
+        ])
+    }
 }
 
 #[cfg(test)]
@@ -489,5 +624,140 @@ mod tests {
         let p = CornerProblem::new(CornerOptions::default()).unwrap();
         let e = p.evaluate(&[0.0; 3]);
         assert!(e.is_failed());
+    }
+
+    /// Issue 13: every numeric option has a documented range, checked
+    /// before anything is built or simulated.
+    #[test]
+    fn options_out_of_their_range_are_refused_before_any_simulation() {
+        let cases: Vec<(CornerOptions, &str)> = vec![
+            (
+                CornerOptions {
+                    dt_s: 1e-6,
+                    ..Default::default()
+                },
+                "dt_s",
+            ),
+            (
+                CornerOptions {
+                    dt_s: 0.02,
+                    ..Default::default()
+                },
+                "dt_s",
+            ),
+            (
+                CornerOptions {
+                    dt_s: f64::NAN,
+                    ..Default::default()
+                },
+                "dt_s",
+            ),
+            (
+                CornerOptions {
+                    deviation_limit_m: 1e9,
+                    ..Default::default()
+                },
+                "deviation_limit_m",
+            ),
+            (
+                CornerOptions {
+                    corner_gears: [1, 99],
+                    ..Default::default()
+                },
+                "corner_gears",
+            ),
+            (
+                CornerOptions {
+                    vehicle_parameters: vec!["brakes.front_bias".into(); 2],
+                    ..Default::default()
+                },
+                "twice",
+            ),
+            (
+                CornerOptions {
+                    vehicle_parameters: (0..17).map(|i| format!("p{i}")).collect(),
+                    ..Default::default()
+                },
+                "at most",
+            ),
+            (
+                CornerOptions {
+                    driver_toml: Some("#".repeat(MAX_DATA_FILE_BYTES + 1)),
+                    ..Default::default()
+                },
+                "driver_toml",
+            ),
+        ];
+        for (options, needle) in cases {
+            let started = std::time::Instant::now();
+            let e = options.validate().unwrap_err();
+            assert!(e.contains(needle), "{needle}: {e}");
+            let e = CornerProblem::new(options).unwrap_err();
+            assert!(e.contains(needle), "{needle}: {e}");
+            assert!(started.elapsed() < std::time::Duration::from_millis(500));
+        }
+        // A track 180 km longer (1.8 million table rows once built) is
+        // refused by its length before it is built.
+        let mut long = String::from(apex_sim::defaults::TRACK_TOML);
+        for _ in 0..20 {
+            long.push_str("\n[[segments]]\nkind = \"straight\"\nlength_m = 9000.0\n");
+        }
+        let o = CornerOptions {
+            track_toml: Some(long),
+            ..Default::default()
+        };
+        assert!(
+            o.validate().unwrap_err().contains("at most"),
+            "{:?}",
+            o.validate()
+        );
+        // The cost unit: the built-in track's 15 s cap at the default step.
+        assert_eq!(CornerOptions::default().max_steps().unwrap(), 1501);
+        let fine = CornerOptions {
+            dt_s: 0.001,
+            ..Default::default()
+        };
+        assert_eq!(fine.max_steps().unwrap(), 15_001);
+    }
+
+    #[test]
+    fn the_baseline_lies_inside_the_declared_objective_range() {
+        let p = CornerProblem::new(CornerOptions::default()).unwrap();
+        let bounds = p.objective_bounds().unwrap();
+        assert_eq!(bounds.len(), 2);
+        let e = p.evaluate(p.baseline_x());
+        assert!(apex_opt::check_reported(&p, &e).is_ok());
+        let mut x = p.baseline_x().to_vec();
+        x[4] *= 0.7; // infeasible, still a result inside the range
+        assert!(apex_opt::check_reported(&p, &p.evaluate(&x)).is_ok());
+        // Vectors all over the domain (most of them infeasible: spins, walls,
+        // time caps) still report inside the range.
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        for _ in 0..40 {
+            let x: Vec<f64> = p
+                .spec()
+                .variables
+                .iter()
+                .map(|v| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                    let (lo, hi) = v.range();
+                    let value = lo + u * (hi - lo);
+                    if matches!(v, Variable::Integer { .. }) {
+                        value.round()
+                    } else {
+                        value
+                    }
+                })
+                .collect();
+            let e = p.evaluate(&x);
+            if let Err(why) = apex_opt::check_reported(&p, &e) {
+                panic!("{x:?}: {why} ({e:?})");
+            }
+        }
+        let forged = apex_opt::Evaluation::new(vec![-1e308, 1.0]).with_metrics(vec![8.0, 70.0]);
+        assert!(apex_opt::check_reported(&p, &forged).is_err());
     }
 }

@@ -30,6 +30,38 @@ pub fn names() -> Vec<&'static str> {
     v
 }
 
+/// The most one evaluation of the problem can cost, in integrator steps of
+/// the vehicle model (about 4 µs of one core each, see docs/security.md):
+/// for the corner the track's time cap over the step
+/// ([`CornerOptions::max_steps`]), for a benchmark 1 (microseconds at most).
+/// A job's estimated cost is its budget of evaluations times this. Cheap: it
+/// checks the options but builds nothing and simulates nothing, so it can
+/// run before anything expensive does.
+pub fn evaluation_cost(name: &str, options: &serde_json::Value) -> Result<u64, ProblemError> {
+    let invalid = |reason: String| ProblemError::InvalidOptions {
+        problem: name.into(),
+        reason,
+    };
+    if name.eq_ignore_ascii_case(corner::NAME) {
+        let opts: CornerOptions = if options.is_null() {
+            CornerOptions::default()
+        } else {
+            serde_json::from_value(options.clone()).map_err(|e| invalid(e.to_string()))?
+        };
+        return opts.max_steps().map_err(invalid);
+    }
+    if !apex_opt::problems::benchmark_names()
+        .iter()
+        .any(|n| n.eq_ignore_ascii_case(name))
+    {
+        return Err(ProblemError::Unknown(name.to_string()));
+    }
+    if !(options.is_null() || options.as_object().is_some_and(|o| o.is_empty())) {
+        return Err(invalid("this problem takes no options".into()));
+    }
+    Ok(1)
+}
+
 /// Builds a problem from its name and options (`null` or `{}` for the defaults).
 /// Benchmark problems take no options.
 pub fn build(name: &str, options: &serde_json::Value) -> Result<Box<dyn Problem>, ProblemError> {

@@ -84,6 +84,11 @@ impl Problem for Bnh {
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![140.0, 55.0])
     }
+
+    /// x₁ ∈ [0, 5], x₂ ∈ [0, 3]: f₁ ∈ [0, 136], f₂ ∈ [0, 50].
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        Some(vec![(0.0, 136.0), (0.0, 50.0)])
+    }
 }
 
 /// Tanaka et al. (1995): f₁ = x₁, f₂ = x₂, x ∈ [0, π]², subject to
@@ -148,6 +153,11 @@ impl Problem for Tnk {
 
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![1.2, 1.2])
+    }
+
+    /// The objectives are the variables: [0, π] each.
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        Some(vec![(0.0, PI), (0.0, PI)])
     }
 }
 
@@ -253,6 +263,12 @@ impl Problem for Osy {
 
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![0.0, 80.0])
+    }
+
+    /// Over the variable bounds: f₁ ∈ [−(25·8² + 8² + 4² + 4² + 4²), 0] =
+    /// [−1712, 0], f₂ ∈ [0, 10² + 10² + 5² + 6² + 5² + 10²] = [0, 386].
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        Some(vec![(-1712.0, 0.0), (0.0, 386.0)])
     }
 }
 

@@ -168,6 +168,18 @@ impl Problem for Dtlz {
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![1.1; self.objectives])
     }
+
+    /// With k = n − M + 1 distance variables: DTLZ1's g ∈ [0, 225k] (each
+    /// term (x − ½)² − cos(20π(x − ½)) lies in [−1, 1.25]) and
+    /// fᵢ ∈ [0, ½(1 + g)]; DTLZ2's g ∈ [0, k/4] and fᵢ ∈ [0, 1 + g].
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        let k = (self.spec.n_variables() + 1 - self.objectives) as f64;
+        let high = match self.kind {
+            DtlzKind::Dtlz1 => 0.5 * (1.0 + 225.0 * k),
+            DtlzKind::Dtlz2 => 1.0 + 0.25 * k,
+        };
+        Some(vec![(0.0, high); self.objectives])
+    }
 }
 
 #[cfg(test)]

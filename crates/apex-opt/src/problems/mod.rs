@@ -170,4 +170,77 @@ mod tests {
         let f = d1.evaluate(&x[..7]).objectives;
         assert!((f.iter().sum::<f64>() - 0.5).abs() < 1e-12);
     }
+
+    /// Issue 13: every benchmark declares the range of its objectives, and
+    /// every vector of its domain — random ones and the corners of the box —
+    /// evaluates inside it, so an honest report is never refused.
+    #[test]
+    fn every_benchmark_stays_inside_its_declared_objective_range() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for name in benchmark_names() {
+            let p = problem_by_name(name).unwrap();
+            let bounds = p.objective_bounds().expect("declared");
+            assert_eq!(bounds.len(), p.spec().n_objectives(), "{name}");
+            let ranges: Vec<(f64, f64)> = p.spec().variables.iter().map(|v| v.range()).collect();
+            let mut xs: Vec<Vec<f64>> = (0..20_000)
+                .map(|_| {
+                    ranges
+                        .iter()
+                        .map(|&(lo, hi)| rng.gen_range(lo..=hi))
+                        .collect()
+                })
+                .collect();
+            xs.push(ranges.iter().map(|r| r.0).collect());
+            xs.push(ranges.iter().map(|r| r.1).collect());
+            for bits in 0..64u32 {
+                xs.push(
+                    ranges
+                        .iter()
+                        .enumerate()
+                        .map(|(i, r)| if bits >> (i % 6) & 1 == 1 { r.1 } else { r.0 })
+                        .collect(),
+                );
+            }
+            for x in &xs {
+                let e = p.evaluate(x);
+                if let Err(why) = crate::check_reported(p.as_ref(), &e) {
+                    panic!("{name} at {x:?}: {why}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reports_out_of_range_non_finite_or_of_the_wrong_shape_are_refused() {
+        use crate::{check_reported, Evaluation};
+        let p = problem_by_name("zdt1").unwrap();
+        let ok = Evaluation::new(vec![0.5, 1.0]);
+        assert_eq!(check_reported(p.as_ref(), &ok), Ok(()));
+        assert_eq!(
+            check_reported(p.as_ref(), &Evaluation::failed("worker crashed")),
+            Ok(())
+        );
+        let refused = [
+            Evaluation::new(vec![-1e308, 1.0]),
+            Evaluation::new(vec![0.5, 11.0]),
+            Evaluation::new(vec![f64::NAN, 1.0]),
+            Evaluation::new(vec![0.5, f64::INFINITY]),
+            Evaluation::new(vec![0.5]),
+            Evaluation::new(vec![0.5, 1.0]).with_metrics(vec![1.0]),
+            Evaluation::constrained(vec![0.5, 1.0], -1.0),
+            Evaluation::constrained(vec![0.5, 1.0], f64::NAN),
+            Evaluation::constrained(vec![0.5, 1.0], f64::INFINITY),
+            Evaluation {
+                failure: None,
+                ..Evaluation::failed("")
+            },
+            Evaluation::failed("x".repeat(crate::MAX_FAILURE_REASON_BYTES + 1)),
+        ];
+        for e in refused {
+            assert!(check_reported(p.as_ref(), &e).is_err(), "{e:?}");
+        }
+        let why = check_reported(p.as_ref(), &Evaluation::new(vec![-1e308, 1.0])).unwrap_err();
+        assert!(why.contains("f1") && why.contains("[0, 1]"), "{why}");
+    }
 }

@@ -144,4 +144,20 @@ impl Problem for Zdt {
     fn reference_point(&self) -> Option<Vec<f64>> {
         Some(vec![1.1, 1.1])
     }
+
+    /// f₁ ∈ [0, 1] (ZDT6's 1 − e^(−4x) sin⁶(6πx) too); g ∈ [1, 10] for
+    /// ZDT1–3 and 6, g ∈ [1, 1 + 45(n − 1)] for ZDT4 (each term x² −
+    /// 10 cos(4πx) lies in [−10, 35]); h ∈ [0, 1], ZDT3's h ∈ [−1, 2].
+    fn objective_bounds(&self) -> Option<Vec<(f64, f64)>> {
+        let n = self.spec.n_variables() as f64;
+        let g_max = match self.kind {
+            ZdtKind::Zdt4 => 1.0 + 45.0 * (n - 1.0),
+            _ => 10.0,
+        };
+        let f2 = match self.kind {
+            ZdtKind::Zdt3 => (-g_max, 2.0 * g_max),
+            _ => (0.0, g_max),
+        };
+        Some(vec![(0.0, 1.0), f2])
+    }
 }
