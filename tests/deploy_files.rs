@@ -1341,7 +1341,7 @@ fn keda_query_counts_the_queue_on_the_real_postgres_schema() {
         .into_iter()
         .find(|a| a.3.sub() == "serve")
         .expect("a coordinator");
-    let admin = "deploy-files-admin".to_owned();
+    let admin = "deploy-files-admin-0123456789abcdef0123456789".to_owned();
     let (mut proc, addr) = start_serve(
         "serve-pg",
         &inv.args,

@@ -43,9 +43,9 @@ use std::time::{Duration, Instant};
 use common::{http_get, in_ci, metric, now_ms, wait_listening, PgDb, Proc};
 
 const APEX: &str = env!("CARGO_BIN_EXE_apex");
-const ADMIN: &str = "netns-admin-token";
+const ADMIN: &str = "netns-admin-token-0123456789abcdef01234567";
 /// The coordinators' fleet-wide worker token (`APEX_WORKER_TOKEN`).
-const WORKER_TOKEN: &str = "netns-fleet-worker-token";
+const WORKER_TOKEN: &str = "netns-fleet-worker-token-0123456789abcdef0123";
 /// Short, so that the cut-off worker's lease runs out quickly.
 const LEASE_MS: &str = "1500";
 const HEARTBEAT_MS: &str = "300";

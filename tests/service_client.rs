@@ -29,12 +29,7 @@ struct Jobs {
 type Shared = Arc<Mutex<Jobs>>;
 
 fn problem(status: StatusCode, title: &str, detail: &str) -> Response {
-    let body = ProblemDetails {
-        kind: "/problems/test".into(),
-        title: title.into(),
-        status: status.as_u16(),
-        detail: detail.into(),
-    };
+    let body = ProblemDetails::new("/problems/test", title, status.as_u16(), detail);
     (
         status,
         [(header::CONTENT_TYPE, "application/problem+json")],
@@ -77,10 +72,12 @@ async fn create_token(State(s): State<Shared>, headers: HeaderMap, body: Bytes) 
         Err(e) => return problem(StatusCode::BAD_REQUEST, "Invalid body", &e.to_string()),
     };
     let created = TokenCreated {
+        id: Uuid::new_v4(),
         token: format!("tok-{}", Uuid::new_v4().simple()),
         team: req.team,
         team_id: Uuid::new_v4(),
         role: req.role,
+        expires_at_ms: None,
     };
     s.lock().unwrap().tokens.push(created.clone());
     (StatusCode::CREATED, Json(created)).into_response()

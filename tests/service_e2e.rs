@@ -6,7 +6,7 @@
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-const ADMIN: &str = "e2e-admin-token";
+const ADMIN: &str = "e2e-admin-token-0123456789abcdef0123456789";
 
 /// Kills the process when the test ends, however it ends.
 struct Proc(Option<Child>);
@@ -210,7 +210,7 @@ fn a_job_runs_to_completion_on_a_real_coordinator_and_worker() {
     let long_file = dir.path().join("long.json");
     std::fs::write(
         &long_file,
-        r#"{"name": "zdt1-long", "problem": {"name": "zdt1"}, "algorithm": {"population": 100, "generations": 10000, "seed": 2}}"#,
+        r#"{"name": "zdt1-long", "problem": {"name": "zdt1"}, "algorithm": {"population": 100, "generations": 2000, "seed": 2}}"#,
     )
     .unwrap();
     let second = last_line(&ok(apex(
@@ -262,6 +262,168 @@ fn a_job_runs_to_completion_on_a_real_coordinator_and_worker() {
 
     assert!(worker.terminate(Duration::from_secs(20)).success());
     let _ = serve.terminate(Duration::from_secs(20));
+}
+
+/// Issue 13 from the command line: tokens that expire, are listed and
+/// revoked; team limits set by the admin and their refusals (exit 2 naming
+/// the limit); a worker reading its token from a file; a coordinator that
+/// refuses to start with an example admin token.
+#[test]
+fn tokens_teams_and_token_files_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut serve, url) = start_coordinator(dir.path(), "5000");
+    let created = ok(apex(
+        &url,
+        ADMIN,
+        &[
+            "token",
+            "create",
+            "--team",
+            "red",
+            "--role",
+            "submitter",
+            "--label",
+            "ci",
+            "--expires",
+            "30d",
+        ],
+    ));
+    assert!(created.contains("expires"), "{created}");
+    let submitter = last_line(&created);
+    let worker_token = last_line(&ok(apex(
+        &url,
+        ADMIN,
+        &["token", "create", "--team", "red", "--role", "worker"],
+    )));
+    let o = apex(
+        &url,
+        ADMIN,
+        &[
+            "token",
+            "create",
+            "--team",
+            "red",
+            "--role",
+            "viewer",
+            "--expires",
+            "soon",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let listed = ok(apex(&url, ADMIN, &["token", "list"]));
+    assert!(listed.contains("ci") && listed.contains("red"), "{listed}");
+    assert!(
+        !listed.contains(&submitter),
+        "a secret was listed: {listed}"
+    );
+    let tokens: Vec<serde_json::Value> =
+        serde_json::from_str(&ok(apex(&url, ADMIN, &["token", "list", "--json"]))).unwrap();
+    let ci = tokens.iter().find(|t| t["label"] == "ci").expect("listed");
+    assert!(ci["expires_at_ms"].as_i64().is_some(), "{ci}");
+
+    // Limits: one active job for red.
+    let set = ok(apex(
+        &url,
+        ADMIN,
+        &[
+            "team",
+            "set-limits",
+            "--team",
+            "red",
+            "--max-active-jobs",
+            "1",
+        ],
+    ));
+    assert!(set.contains("0/1"), "{set}");
+    let o = apex(
+        &url,
+        &submitter,
+        &["team", "set-limits", "--team", "red", "--weight", "9"],
+    );
+    assert_eq!(o.status.code(), Some(2), "only the operator");
+    let o = apex(&url, ADMIN, &["team", "set-limits", "--team", "red"]);
+    assert_eq!(o.status.code(), Some(2), "nothing to set");
+    let job_file = dir.path().join("job.json");
+    std::fs::write(
+        &job_file,
+        r#"{"name": "zdt1-red", "problem": {"name": "zdt1"}, "algorithm": {"population": 12, "generations": 3, "seed": 1}}"#,
+    )
+    .unwrap();
+    let job = job_file.to_str().unwrap();
+    let id = last_line(&ok(apex(&url, &submitter, &["job", "submit", job])));
+    let o = apex(&url, &submitter, &["job", "submit", job]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("max_active_jobs"), "{err}");
+
+    // A worker with its token in a file runs red's job to the end.
+    let token_file = dir.path().join("worker-token");
+    std::fs::write(&token_file, format!("{worker_token}\n")).unwrap();
+    let mut worker = Proc(Some(
+        Command::new(env!("CARGO_BIN_EXE_apex"))
+            .args([
+                "worker",
+                "--coordinator",
+                &url,
+                "--token-file",
+                token_file.to_str().unwrap(),
+                "--threads",
+                "1",
+                "--lease-wait-ms",
+                "500",
+            ])
+            .env_remove("APEX_TOKEN")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    ));
+    let start = Instant::now();
+    while show(&url, &submitter, &id)["status"] != "completed" {
+        assert!(start.elapsed() < Duration::from_secs(60), "not done");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(worker.terminate(Duration::from_secs(20)).success());
+    ok(apex(&url, &submitter, &["job", "delete", &id]));
+    let o = apex(
+        &url,
+        "",
+        &[
+            "worker",
+            "--coordinator",
+            &url,
+            "--token-file",
+            "/nonexistent/token",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+
+    // Revoked: the next request is refused (exit 2).
+    let ci_id = ci["id"].as_str().unwrap().to_owned();
+    ok(apex(&url, ADMIN, &["token", "revoke", &ci_id]));
+    let o = apex(&url, &submitter, &["job", "list"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("revoked"));
+    let _ = serve.terminate(Duration::from_secs(20));
+
+    // An example admin token: the coordinator does not start.
+    let o = Command::new(env!("CARGO_BIN_EXE_apex"))
+        .args([
+            "serve",
+            "--database",
+            &format!("sqlite://{}/weak.db?mode=rwc", dir.path().display()),
+            "--bind",
+            "127.0.0.1:0",
+        ])
+        .env("APEX_ADMIN_TOKEN", "replace-with-a-long-random-admin-token")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("APEX_ADMIN_TOKEN") && err.contains("example"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use common::{free_port, postgres_admin_url, psql};
 
-const ADMIN: &str = "fleet-admin-token";
+const ADMIN: &str = "fleet-admin-token-0123456789abcdef0123456789";
 /// Short, so that a killed worker's lease runs out quickly.
 const LEASE_MS: &str = "1500";
 const HEARTBEAT_MS: &str = "300";

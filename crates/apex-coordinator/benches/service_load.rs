@@ -60,7 +60,7 @@ use tokio::sync::watch;
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const ADMIN: &str = "bench-admin-token-0123456789";
+const ADMIN: &str = "bench-admin-token-0123456789abcdef0123456789";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Engine {

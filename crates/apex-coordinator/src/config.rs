@@ -22,6 +22,21 @@ pub struct Config {
     pub heartbeat_interval: Duration,
     /// Period of the optimiser driver (lease expiry, advancing generations).
     pub driver_tick: Duration,
+    /// Failed authentications one client address may make per minute;
+    /// beyond, its requests with a token not known good get 429 with
+    /// `Retry-After` until the minute is over.
+    pub auth_failures_per_minute: u32,
+    /// Event streams (`GET /jobs/{id}/events`) one token may hold open.
+    pub event_streams_per_token: usize,
+    /// How long a stored token's authentication is remembered: a token
+    /// revoked on another coordinator stops working at most this late.
+    pub token_cache_ttl: Duration,
+    /// CPU-bound set-ups a request may ask for at once (building a
+    /// submitted problem: the corner simulates its baseline).
+    pub setup_slots: usize,
+    /// Longest a request waits for a set-up slot plus the set-up itself;
+    /// beyond, 503 with `Retry-After`.
+    pub setup_timeout: Duration,
 }
 
 impl Default for Config {
@@ -34,8 +49,43 @@ impl Default for Config {
             lease_duration: Duration::from_secs(60),
             heartbeat_interval: Duration::from_secs(10),
             driver_tick: Duration::from_millis(150),
+            auth_failures_per_minute: 20,
+            event_streams_per_token: 8,
+            token_cache_ttl: Duration::from_secs(2),
+            setup_slots: 2,
+            setup_timeout: Duration::from_secs(30),
         }
     }
+}
+
+/// Shortest token `APEX_ADMIN_TOKEN` and `APEX_WORKER_TOKEN` may be.
+pub const MIN_TOKEN_CHARS: usize = 32;
+
+/// The example values the repository ships (`.env.example`,
+/// `deploy/secret.yaml`, the README and the docs): a coordinator refuses
+/// to start with any of them, long as some are. A test reads those files
+/// and checks that this list covers every token value in them.
+pub const EXAMPLE_TOKENS: &[&str] = &[
+    "replace-with-a-long-random-admin-token",
+    "replace-with-a-long-random-worker-token",
+    "REPLACE-ME-admin-token",
+    "REPLACE-ME-worker-token",
+    "change-me",
+    "secret",
+];
+
+/// Why a credential of the environment may not be used.
+pub fn weak_credential(token: &str) -> Option<String> {
+    let t = token.trim();
+    if EXAMPLE_TOKENS.iter().any(|e| e.eq_ignore_ascii_case(t)) {
+        return Some("it is an example value shipped with Apex".into());
+    }
+    if t.chars().count() < MIN_TOKEN_CHARS {
+        return Some(format!(
+            "it is shorter than {MIN_TOKEN_CHARS} characters (use e.g. `openssl rand -hex 32`)"
+        ));
+    }
+    None
 }
 
 impl Config {
@@ -53,5 +103,28 @@ impl Config {
     pub(crate) fn alive_window_ms(&self) -> i64 {
         let hb = i64::try_from(self.heartbeat_interval.as_millis()).unwrap_or(i64::MAX / 4);
         hb.saturating_mul(3).max(self.lease_ms())
+    }
+
+    /// The environment's tokens are strong: at least [`MIN_TOKEN_CHARS`]
+    /// long and none of [`EXAMPLE_TOKENS`]. `Err` names the variable and why.
+    pub fn check_credentials(&self) -> Result<(), String> {
+        for (name, token) in [
+            ("APEX_ADMIN_TOKEN", &self.admin_token),
+            ("APEX_WORKER_TOKEN", &self.worker_token),
+        ] {
+            if let Some(why) = token.as_deref().and_then(weak_credential) {
+                return Err(format!("{name} is refused: {why}"));
+            }
+        }
+        if let (Some(a), Some(w)) = (&self.admin_token, &self.worker_token) {
+            if a == w {
+                return Err(
+                    "APEX_WORKER_TOKEN is refused: it equals APEX_ADMIN_TOKEN, and a worker \
+                     must not hold the admin's secret"
+                        .into(),
+                );
+            }
+        }
+        Ok(())
     }
 }

@@ -25,13 +25,14 @@ mod extract;
 pub mod openapi;
 mod plots;
 mod routes;
+mod slots;
 mod startup;
 mod state;
 pub mod submission;
 mod waiting;
 
-pub use auth::{Caller, ADMIN_TEAM};
-pub use config::Config;
+pub use auth::{Caller, Credential, ADMIN_TEAM};
+pub use config::{weak_credential, Config, EXAMPLE_TOKENS, MIN_TOKEN_CHARS};
 pub use error::{ApiError, ApiResult};
 pub use startup::{router, shutdown_signal, Application, StartupError};
 pub use state::AppState;

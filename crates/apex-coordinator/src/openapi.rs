@@ -27,11 +27,16 @@ pub enum Response {
     JsonList(&'static str),
     Text(&'static str),
     EventStream(&'static str),
+    /// No body (204).
+    Empty,
 }
 
 const VIEWER: &[&str] = &["viewer", "submitter", "admin"];
 const SUBMITTER: &[&str] = &["submitter", "admin"];
 const WORKER: &[&str] = &["worker", "admin"];
+const ADMIN: &[&str] = &["admin"];
+/// The holder of `APEX_ADMIN_TOKEN` only.
+const OPERATOR: &[&str] = &["operator"];
 
 /// Every route the coordinator serves.
 pub const ROUTES: &[Route] = &[
@@ -61,6 +66,15 @@ pub const ROUTES: &[Route] = &[
         request: None,
         status: 200,
         response: Response::Json("JobView"),
+    },
+    Route {
+        method: "delete",
+        path: "/api/v1/jobs/{id}",
+        summary: "Delete a finished job with its candidates and history (frees its share of the team's stored evaluations; not finished: 409)",
+        roles: SUBMITTER,
+        request: None,
+        status: 204,
+        response: Response::Empty,
     },
     Route {
         method: "post",
@@ -200,7 +214,7 @@ pub const ROUTES: &[Route] = &[
     Route {
         method: "get",
         path: "/api/v1/workers",
-        summary: "Every registered worker",
+        summary: "The team's own workers, and the fleet-wide ones as anonymous capacity (the admin team sees all)",
         roles: VIEWER,
         request: None,
         status: 200,
@@ -246,11 +260,47 @@ pub const ROUTES: &[Route] = &[
     Route {
         method: "post",
         path: "/api/v1/tokens",
-        summary: "Create a team token (the secret is shown once)",
-        roles: &["admin"],
+        summary: "Create a team token (the secret is shown once), optionally expiring",
+        roles: ADMIN,
         request: Some("TokenRequest"),
         status: 201,
         response: Response::Json("TokenCreated"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/tokens",
+        summary: "The team's tokens (every team's for the operator): role, label, expiry, last use, revocation; never the secrets",
+        roles: ADMIN,
+        request: None,
+        status: 200,
+        response: Response::JsonList("TokenView"),
+    },
+    Route {
+        method: "delete",
+        path: "/api/v1/tokens/{id}",
+        summary: "Revoke a token: refused with 401 from its next request (other coordinators: within 2 s)",
+        roles: ADMIN,
+        request: None,
+        status: 200,
+        response: Response::Json("TokenView"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/teams",
+        summary: "Fair-share weight, limits and usage of every team (the operator) or of the caller's own",
+        roles: ADMIN,
+        request: None,
+        status: 200,
+        response: Response::JsonList("TeamView"),
+    },
+    Route {
+        method: "patch",
+        path: "/api/v1/teams/{id}",
+        summary: "Set a team's weight and limits; fields left out keep their value",
+        roles: OPERATOR,
+        request: Some("TeamLimitsUpdate"),
+        status: 200,
+        response: Response::Json("TeamView"),
     },
     Route {
         method: "get",
@@ -290,6 +340,13 @@ fn problem_response(description: &str) -> Value {
         "description": description,
         "content": { "application/problem+json": { "schema": schema_ref("ProblemDetails") } }
     })
+}
+
+/// A problem answer that carries a header (`Retry-After`, `WWW-Authenticate`).
+fn problem_with_header(description: &str, header: &str, about: &str, schema: Value) -> Value {
+    let mut r = problem_response(description);
+    r["headers"] = json!({ header: { "description": about, "schema": schema } });
+    r
 }
 
 fn operation(r: &Route) -> Value {
@@ -355,6 +412,7 @@ fn operation(r: &Route) -> Value {
             json!({ "description": format!("`progress` events, each data a {t}"),
             "content": { "text/event-stream": { "schema": { "type": "string" } } } })
         }
+        Response::Empty => json!({ "description": "done; no body" }),
     };
     let mut responses = Map::new();
     responses.insert(r.status.to_string(), ok);
@@ -378,11 +436,46 @@ fn operation(r: &Route) -> Value {
         );
     }
     if !r.roles.is_empty() {
-        responses.insert("401".into(), problem_response("no or unknown token"));
+        let retry_after = |what: &str| {
+            problem_with_header(
+                what,
+                "Retry-After",
+                "seconds until a retry may succeed",
+                json!({ "type": "integer", "minimum": 1 }),
+            )
+        };
         responses.insert(
-            "403".into(),
-            problem_response("the token's role may not do this"),
+            "401".into(),
+            problem_with_header(
+                "no token, or an unknown, revoked or expired one",
+                "WWW-Authenticate",
+                "the scheme wanted: `Bearer realm=\"apex\"`",
+                json!({ "type": "string" }),
+            ),
         );
+        let forbidden = if r.method == "post" && r.path == "/api/v1/jobs" {
+            "the token's role may not submit; or `/problems/limit-exceeded`: the job's estimated cost is over the team's `max_job_cost`, or its budget over what is left of `max_stored_evaluations` (members `limit`, `current`, `requested`, `maximum`); nothing stored"
+        } else if r.path.starts_with("/api/v1/workers/{id}") || r.path.starts_with("/api/v1/leases")
+        {
+            "the token's role may not do this, or the worker was registered with another token"
+        } else {
+            "the token's role may not do this"
+        };
+        responses.insert("403".into(), problem_response(forbidden));
+        let too_many = if r.method == "post" && r.path == "/api/v1/jobs" {
+            "`/problems/limit-exceeded`: the team has `max_active_jobs` unfinished jobs, or the job's budget is over what is left of `max_queued_evaluations` (members `limit`, `current`, `requested`, `maximum`); nothing stored. Or too many failed authentications from this address"
+        } else if r.path.ends_with("/events") {
+            "the token has as many event streams open as it may, or too many failed authentications from this address"
+        } else {
+            "too many failed authentications from this address"
+        };
+        responses.insert("429".into(), retry_after(too_many));
+        let unavailable = if r.method == "post" && r.path == "/api/v1/jobs" {
+            "the database is unavailable, or the problem's set-up (the corner's baseline simulation) did not finish in time; nothing stored"
+        } else {
+            "the database is unavailable"
+        };
+        responses.insert("503".into(), retry_after(unavailable));
     }
     if r.path.contains('{') {
         responses.insert(
@@ -394,6 +487,7 @@ fn operation(r: &Route) -> Value {
         || r.path.ends_with("/cancel")
         || r.path.ends_with("/pause")
         || r.path.ends_with("/resume")
+        || (r.method == "delete" && r.path == "/api/v1/jobs/{id}")
     {
         responses.insert(
             "409".into(),
@@ -443,7 +537,7 @@ fn samples() -> Vec<(&'static str, &'static str, Value)> {
         ("ProgressEvent", "data of an SSE `progress` event", v(serde_json::to_value(ProgressEvent { job_id: id, status: JobStatus::Running, generation: 3, evaluations: 400, budget_evaluations: 5100, hypervolume: Some(0.6) }))),
         ("WorkerRegistration", "`POST /workers`", v(serde_json::to_value(WorkerRegistration { name: "w1".into(), problems: vec!["zdt1".into()], threads: 8 }))),
         ("WorkerRegistered", "the worker's id, the lease length and the heartbeat period", v(serde_json::to_value(WorkerRegistered { worker_id: id, lease_ms: 60000, heartbeat_ms: 10000 }))),
-        ("WorkerView", "a worker as `GET /workers` shows it", v(serde_json::to_value(WorkerView { id, name: "w1".into(), problems: vec!["zdt1".into()], threads: 8, alive: true, evaluations: 10, evaluations_per_s: 2.5, last_seen_ms: 0 }))),
+        ("WorkerView", "a worker as `GET /workers` shows it; `fleet`: the admin team's, serving every team (shown to other teams as `fleet`, without counts)", v(serde_json::to_value(WorkerView { id, name: "w1".into(), fleet: false, problems: vec!["zdt1".into()], threads: 8, alive: true, evaluations: 10, evaluations_per_s: 2.5, last_seen_ms: 0 }))),
         ("LeaseRequest", "max_candidates in [1, 1000], wait_ms at most 60000", v(serde_json::to_value(LeaseRequest { max_candidates: 10, wait_ms: 1000 }))),
         ("LeaseGrant", "a batch of candidates under one lease", v(serde_json::to_value(LeaseGrant { lease_id: id, expires_at_ms: 0, items: vec![LeaseItem { job_id: id, candidate_id: 7, generation: 0, problem: problem.clone(), x: vec![0.5] }] }))),
         ("Heartbeat", "the leases to extend", v(serde_json::to_value(Heartbeat { lease_ids: vec![id] }))),
@@ -453,9 +547,12 @@ fn samples() -> Vec<(&'static str, &'static str, Value)> {
         ("ReleaseRequest", "the worker handing the lease back", v(serde_json::to_value(ReleaseRequest { worker_id: id }))),
         ("ReleaseAck", "candidates handed back", v(serde_json::to_value(ReleaseAck { released: 3 }))),
         ("VariableRow", "a decision variable of a solution against the baseline and the bounds", v(serde_json::to_value(VariableRow { name: "brake_start_s".into(), unit: "s".into(), value: 1.2, baseline: Some(1.0), lower: 0.5, upper: 2.0 }))),
-        ("TokenRequest", "team (created if new) and role: admin, submitter, viewer or worker", v(serde_json::to_value(TokenRequest { team: "team-a".into(), role: Role::Submitter }))),
-        ("TokenCreated", "the secret, shown once", v(serde_json::to_value(TokenCreated { token: "apex_…".into(), team: "team-a".into(), team_id: id, role: Role::Submitter }))),
-        ("ProblemDetails", "an error (RFC 9457 problem details)", v(serde_json::to_value(ProblemDetails { kind: "/problems/invalid-body".into(), title: "Unprocessable content".into(), status: 422, detail: "unknown field `colour`".into() }))),
+        ("TokenRequest", "team (created if new), role (admin, submitter, viewer or worker), optional label and lifetime `expires_in_s` (60 s to 10 years; none: no expiry)", v(serde_json::to_value(TokenRequest { team: "team-a".into(), role: Role::Submitter, label: Some("ci".into()), expires_in_s: Some(30 * 24 * 3600) }))),
+        ("TokenCreated", "the secret, shown once, and the token's id (to revoke it)", v(serde_json::to_value(TokenCreated { id, token: "apex_…".into(), team: "team-a".into(), team_id: id, role: Role::Submitter, expires_at_ms: Some(0) }))),
+        ("TokenView", "a token without its secret", v(serde_json::to_value(TokenView { id, team: "team-a".into(), team_id: id, role: Role::Worker, label: "rack-1".into(), created_at_ms: 0, expires_at_ms: Some(0), last_used_at_ms: Some(0), revoked: false, revoked_at_ms: Some(0) }))),
+        ("TeamView", "a team's fair-share weight, limits and usage (see docs/security.md)", v(serde_json::to_value(TeamView { id, name: "team-a".into(), fleet: false, limits: TeamLimits { weight: 1, max_active_jobs: 8, max_queued_evaluations: 1_000_000, max_stored_evaluations: 5_000_000, max_job_cost: 200_000_000 }, usage: TeamUsage { active_jobs: 1, queued_evaluations: 10100, stored_evaluations: 10100 } }))),
+        ("TeamLimitsUpdate", "the fields to set: weight [1, 1000], max_active_jobs [1, 100000], max_queued_evaluations and max_stored_evaluations [1, 1e12], max_job_cost [1, 1e15]", v(serde_json::to_value(TeamLimitsUpdate { weight: Some(2), max_active_jobs: Some(4), max_queued_evaluations: Some(500_000), max_stored_evaluations: Some(2_000_000), max_job_cost: Some(100_000_000) }))),
+        ("ProblemDetails", "an error (RFC 9457 problem details); a refused limit adds `limit`, `current`, `requested` and `maximum`", v(serde_json::to_value(ProblemDetails { kind: "/problems/limit-exceeded".into(), title: "Too many requests".into(), status: 429, detail: "max_active_jobs: the team uses 8, this asks for 1 more, the maximum is 8; nothing was stored".into(), limit: Some("max_active_jobs".into()), current: Some(8), requested: Some(1), maximum: Some(8) }))),
     ]
 }
 

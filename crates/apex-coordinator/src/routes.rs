@@ -7,10 +7,11 @@ use apex_opt::Evaluation;
 use apex_proto::{
     EvaluationView, FrontPoint, FrontView, GenerationView, Heartbeat, HeartbeatAck, JobStatus,
     JobSubmission, JobView, LeaseRequest, ProblemRef, ProgressEvent, ReleaseAck, ReleaseRequest,
-    ReportAck, ReportRequest, TokenCreated, TokenRequest, WorkerRegistered, WorkerRegistration,
-    WorkerView, MAX_LEASE_BATCH, MAX_LEASE_WAIT_MS,
+    ReportAck, ReportRequest, TeamLimitsUpdate, TeamView, TokenCreated, TokenRequest, TokenView,
+    WorkerRegistered, WorkerRegistration, WorkerView, MAX_LEASE_BATCH, MAX_LEASE_WAIT_MS,
+    MAX_TOKEN_LIFETIME_S, MIN_TOKEN_LIFETIME_S,
 };
-use apex_store::{Job, JobAction, JobId, LeaseId, StoreError, TeamId, WorkerId};
+use apex_store::{Job, JobAction, JobId, LeaseId, StoreError, TeamId, TokenId, WorkerId};
 use axum::extract::{Path, RawQuery, State};
 use axum::http::{header, StatusCode};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -18,12 +19,12 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use futures_util::stream::Stream;
 
-use crate::auth::{to_store_role, Caller, ADMIN_TEAM};
+use crate::auth::{from_store_role, to_store_role, Caller, ADMIN_TEAM};
 use crate::error::{ApiError, ApiResult};
 use crate::extract::{parse_candidate, parse_id, ApiJson};
 use crate::now_ms;
-use crate::state::AppState;
-use crate::submission::{best_objectives, job_view, store_status, BuiltProblem, ValidJob};
+use crate::state::{AppState, WorkerEntry};
+use crate::submission::{best_objectives, job_view, store_status, BuiltProblem, CheckedJob};
 
 // ---- jobs ---------------------------------------------------------------
 
@@ -47,10 +48,22 @@ pub async fn submit_job(
 ) -> ApiResult<(StatusCode, Json<JobView>)> {
     caller.require_submitter()?;
     // Everything is checked (problem built, optimiser started) before
-    // anything is written; building the corner runs a simulation.
-    let valid = tokio::task::spawn_blocking(move || ValidJob::parse(&sub))
-        .await
-        .map_err(|e| ApiError::internal(&e))??;
+    // anything is written. First what costs nothing, the estimated cost
+    // included, against the team's limits (the store checks them again in
+    // the transaction that writes the job); then the set-up, which for the
+    // corner runs a simulation: off the async threads, a few at once,
+    // bounded in time.
+    let checked = CheckedJob::check(&sub)?;
+    let team = state.store.team_record(caller.team).await?;
+    team.limits.admit(
+        &team.usage,
+        checked.budget_evaluations,
+        checked.estimated_cost,
+    )?;
+    let valid = state
+        .setups
+        .run("setting up the job's problem", move || checked.build())
+        .await??;
     // Workers parked for work get the first generation as it is written
     // (see `waiting.rs`); the job starts running in the same transaction.
     let waiting =
@@ -156,6 +169,18 @@ async fn act(
     state.driver.poke.notify_one();
     let job = state.store.get_job(caller.team, id).await?;
     Ok(Json(view_of(&state, &job).await?))
+}
+
+/// `DELETE /jobs/{id}`: a finished job with its candidates and history,
+/// which frees its share of the team's stored evaluations.
+pub async fn delete_job(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+) -> ApiResult<StatusCode> {
+    caller.require_submitter()?;
+    state.store.delete_job(caller.team, job_id(&id)?).await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 pub async fn cancel_job(
@@ -351,16 +376,20 @@ pub async fn job_events(
     let job = team_job(&state, &caller, &id).await?;
     let first = progress_of(&job)?;
     let team = caller.team;
+    // Held by the stream: its place is freed when the stream ends or the
+    // client goes away.
+    let slot = state.streams.take(caller.credential)?;
     let init = (
         state,
         team,
         job.id,
         Some(first),
         None::<ProgressEvent>,
-        false,
+        (false, slot),
     );
-    let stream =
-        futures_util::stream::unfold(init, |(state, team, id, next, last, ended)| async move {
+    let stream = futures_util::stream::unfold(
+        init,
+        |(state, team, id, next, last, (ended, slot))| async move {
             if ended {
                 return None;
             }
@@ -379,7 +408,7 @@ pub async fn job_events(
                             .unwrap_or_else(|_| Event::default().event("progress"));
                         return Some((
                             Ok::<Event, Infallible>(event),
-                            (state, team, id, None, Some(ev), terminal),
+                            (state, team, id, None, Some(ev), (terminal, slot)),
                         ));
                     }
                 }
@@ -395,7 +424,8 @@ pub async fn job_events(
                     Err(_) => return None,
                 }
             }
-        });
+        },
+    );
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
@@ -428,12 +458,21 @@ pub async fn register_worker(
         .iter()
         .map(|p| p.to_ascii_lowercase())
         .collect();
+    // The worker belongs to the credential that registers it: only the
+    // same credential may lease, heartbeat, report or release as it.
+    let owner = caller.worker_owner();
     let id = state
         .store
-        .register_worker(&reg.name, &problems, reg.threads, now_ms())
+        .register_worker(&reg.name, &problems, reg.threads, &owner, now_ms())
         .await?;
     if let Ok(mut m) = state.workers.lock() {
-        m.insert(id, problems);
+        m.insert(
+            id,
+            WorkerEntry {
+                problems,
+                owner: Some(owner),
+            },
+        );
     }
     Ok((
         StatusCode::CREATED,
@@ -445,27 +484,42 @@ pub async fn register_worker(
     ))
 }
 
-async fn worker_problems(state: &AppState, worker: WorkerId) -> ApiResult<Vec<String>> {
-    if let Some(p) = state
+/// The problems of one of the caller's own workers. A worker another
+/// credential registered is 403; an unknown one, or one registered before
+/// workers had owners, is 404 (a worker then registers again).
+async fn own_worker(state: &AppState, caller: &Caller, worker: WorkerId) -> ApiResult<Vec<String>> {
+    let cached = state
         .workers
         .lock()
         .ok()
-        .and_then(|m| m.get(&worker).cloned())
-    {
-        return Ok(p);
+        .and_then(|m| m.get(&worker).cloned());
+    let entry = match cached {
+        Some(entry) => entry,
+        None => {
+            let found = state
+                .store
+                .worker(worker, now_ms(), state.config.alive_window_ms())
+                .await?
+                .ok_or_else(|| ApiError::not_found("worker"))?;
+            let entry = WorkerEntry {
+                problems: found.problems,
+                owner: found.owner,
+            };
+            if let Ok(mut m) = state.workers.lock() {
+                m.insert(worker, entry.clone());
+            }
+            entry
+        }
+    };
+    match entry.owner {
+        Some(owner) if owner.credential == caller.credential.key() => Ok(entry.problems),
+        Some(_) => Err(ApiError::forbidden(
+            "this worker was registered with another token; register your own",
+        )),
+        None => Err(ApiError::not_found(
+            "worker (registered before workers were bound to tokens: register again)",
+        )),
     }
-    let all = state
-        .store
-        .list_workers(now_ms(), state.config.alive_window_ms())
-        .await?;
-    let found = all
-        .into_iter()
-        .find(|w| w.id == worker)
-        .ok_or_else(|| ApiError::not_found("worker"))?;
-    if let Ok(mut m) = state.workers.lock() {
-        m.insert(worker, found.problems.clone());
-    }
-    Ok(found.problems)
 }
 
 pub async fn lease(
@@ -488,7 +542,7 @@ pub async fn lease(
             format!("wait_ms must be at most {MAX_LEASE_WAIT_MS}"),
         ));
     }
-    let problems = worker_problems(&state, worker).await?;
+    let problems = own_worker(&state, &caller, worker).await?;
     // A team's own worker tokens serve only that team's jobs; the admin
     // team's (and `APEX_WORKER_TOKEN`, the fleet-wide one) serve every team.
     let team = (caller.team != state.admin_team).then_some(caller.team);
@@ -636,6 +690,7 @@ pub async fn heartbeat(
     if hb.lease_ids.len() > MAX_LEASE_BATCH as usize {
         return Err(ApiError::invalid("invalid-heartbeat", "too many lease ids"));
     }
+    own_worker(&state, &caller, worker).await?;
     let now = now_ms();
     state.store.heartbeat(worker, now).await?;
     let mut extended = Vec::new();
@@ -669,13 +724,17 @@ pub async fn report(
             format!("results must hold 1 to {MAX_LEASE_BATCH} items"),
         ));
     }
-    // Shape check against each job's problem, so that a buggy worker gets a
-    // clear answer instead of a failed candidate.
-    let mut shapes: Vec<(uuid::Uuid, usize, usize)> = Vec::new();
+    own_worker(&state, &caller, WorkerId(req.worker_id)).await?;
+    // Every evaluation is checked against its job's problem before anything
+    // is stored (`apex_opt::check_reported`: counts, finite numbers, the
+    // declared objective range): a report is input from the network, and a
+    // single forged `-1e308` would otherwise become a job's whole front. A
+    // refused report leaves the lease held and changes nothing.
+    let mut problems: Vec<(uuid::Uuid, BuiltProblem)> = Vec::new();
     let mut items = Vec::with_capacity(req.results.len());
     for r in req.results {
-        let shape = match shapes.iter().find(|s| s.0 == r.job_id) {
-            Some(s) => *s,
+        let problem = match problems.iter().find(|p| p.0 == r.job_id) {
+            Some(p) => p.1.clone(),
             None => {
                 // The built problem is cached by job; only a cold cache reads
                 // the job row (without its large optimiser state).
@@ -692,23 +751,16 @@ pub async fn report(
                         problem_of(&state, &job).await?
                     }
                 };
-                let spec = p.problem().spec();
-                let s = (r.job_id, spec.n_objectives(), spec.n_metrics());
-                shapes.push(s);
-                s
+                problems.push((r.job_id, p.clone()));
+                p
             }
         };
-        let e = &r.evaluation;
-        if !e.is_failed() && (e.objectives.len() != shape.1 || e.metrics.len() != shape.2) {
+        if let Err(why) = apex_opt::check_reported(problem.problem(), &r.evaluation) {
             return Err(ApiError::invalid(
                 "invalid-evaluation",
                 format!(
-                    "candidate {}: {} objectives and {} metrics, the problem has {} and {}",
-                    r.candidate_id,
-                    e.objectives.len(),
-                    e.metrics.len(),
-                    shape.1,
-                    shape.2
+                    "candidate {} of job {}: {why}; nothing was stored and the lease is still held",
+                    r.candidate_id, r.job_id
                 ),
             ));
         }
@@ -743,6 +795,7 @@ pub async fn release(
 ) -> ApiResult<Json<ReleaseAck>> {
     caller.require_worker()?;
     let lease = LeaseId(parse_id("lease", &id)?);
+    own_worker(&state, &caller, WorkerId(req.worker_id)).await?;
     let released = state
         .store
         .release_lease(lease, WorkerId(req.worker_id), now_ms())
@@ -765,6 +818,11 @@ fn evaluations_per_s(evaluations: i64, registered_ms: i64, last_seen_ms: i64) ->
     }
 }
 
+/// `GET /workers`: the admin team sees every worker; another team sees its
+/// own workers, and the fleet's (the admin team's, serving everyone) as
+/// anonymous capacity — named `fleet`, without counts that would tell one
+/// team how busy the others keep the fleet. Other teams' workers are not
+/// shown.
 pub async fn list_workers(
     State(state): State<AppState>,
     caller: Caller,
@@ -774,22 +832,36 @@ pub async fn list_workers(
         .store
         .list_workers(now_ms(), state.config.alive_window_ms())
         .await?;
+    let sees_all = caller.team == state.admin_team;
     Ok(Json(
         workers
             .into_iter()
-            .map(|w| WorkerView {
-                id: w.id.0,
-                name: w.name,
-                problems: w.problems,
-                threads: u32::try_from(w.threads).unwrap_or(0),
-                alive: w.alive,
-                evaluations: u64::try_from(w.evaluations).unwrap_or(0),
-                evaluations_per_s: evaluations_per_s(
-                    w.evaluations,
-                    w.registered_at,
-                    w.last_seen_at,
-                ),
-                last_seen_ms: w.last_seen_at,
+            .filter_map(|w| {
+                let team = w.owner.as_ref().map(|o| o.team);
+                let fleet = team == Some(state.admin_team);
+                let anonymous = fleet && !sees_all;
+                if !(sees_all || fleet || team == Some(caller.team)) {
+                    return None;
+                }
+                Some(WorkerView {
+                    id: w.id.0,
+                    name: if anonymous { "fleet".into() } else { w.name },
+                    fleet,
+                    problems: w.problems,
+                    threads: u32::try_from(w.threads).unwrap_or(0),
+                    alive: w.alive,
+                    evaluations: if anonymous {
+                        0
+                    } else {
+                        u64::try_from(w.evaluations).unwrap_or(0)
+                    },
+                    evaluations_per_s: if anonymous {
+                        0.0
+                    } else {
+                        evaluations_per_s(w.evaluations, w.registered_at, w.last_seen_at)
+                    },
+                    last_seen_ms: w.last_seen_at,
+                })
             })
             .collect(),
     ))
@@ -826,6 +898,21 @@ pub async fn create_token(
     ApiJson(req): ApiJson<TokenRequest>,
 ) -> ApiResult<(StatusCode, Json<TokenCreated>)> {
     caller.require_admin()?;
+    let now = now_ms();
+    let expires_at = match req.expires_in_s {
+        None => None,
+        Some(s) if (MIN_TOKEN_LIFETIME_S..=MAX_TOKEN_LIFETIME_S).contains(&s) => {
+            Some(now.saturating_add(i64::try_from(s).unwrap_or(i64::MAX / 1000) * 1000))
+        }
+        Some(s) => {
+            return Err(ApiError::invalid(
+                "invalid-token-request",
+                format!(
+                    "expires_in_s must lie in [{MIN_TOKEN_LIFETIME_S}, {MAX_TOKEN_LIFETIME_S}] s, got {s}"
+                ),
+            ))
+        }
+    };
     let team = if caller.super_admin {
         ensure_team(&state.store, &req.team).await?
     } else {
@@ -837,19 +924,151 @@ pub async fn create_token(
         }
         own.id
     };
-    let token = state
-        .store
-        .create_token(team, to_store_role(req.role), "api", now_ms())
-        .await?;
+    let spec = apex_store::TokenSpec {
+        role: to_store_role(req.role),
+        label: req.label.clone().unwrap_or_else(|| "api".into()),
+        expires_at,
+    };
+    let token = state.store.create_token(team, &spec, now).await?;
     Ok((
         StatusCode::CREATED,
         Json(TokenCreated {
+            id: token.id.0,
             token: token.secret,
             team: req.team,
             team_id: team.0,
             role: req.role,
+            expires_at_ms: expires_at,
         }),
     ))
+}
+
+/// The teams a caller may manage: every team for the operator, its own for
+/// a team admin.
+fn managed_team(caller: &Caller) -> ApiResult<Option<TeamId>> {
+    caller.require_admin()?;
+    Ok((!caller.super_admin).then_some(caller.team))
+}
+
+async fn team_names(state: &AppState) -> ApiResult<std::collections::HashMap<TeamId, String>> {
+    Ok(state
+        .store
+        .list_teams()
+        .await?
+        .into_iter()
+        .map(|t| (t.id, t.name))
+        .collect())
+}
+
+fn token_view(
+    t: apex_store::TokenRecord,
+    names: &std::collections::HashMap<TeamId, String>,
+) -> TokenView {
+    TokenView {
+        id: t.id.0,
+        team: names.get(&t.team_id).cloned().unwrap_or_default(),
+        team_id: t.team_id.0,
+        role: from_store_role(t.role),
+        label: t.label,
+        created_at_ms: t.created_at,
+        expires_at_ms: t.expires_at,
+        last_used_at_ms: t.last_used_at,
+        revoked: t.revoked,
+        revoked_at_ms: t.revoked_at,
+    }
+}
+
+/// `GET /tokens`: the team's tokens (every team's for the operator), oldest
+/// first, never their secrets.
+pub async fn list_tokens(
+    State(state): State<AppState>,
+    caller: Caller,
+) -> ApiResult<Json<Vec<TokenView>>> {
+    let scope = managed_team(&caller)?;
+    let names = team_names(&state).await?;
+    let tokens = state.store.list_tokens(scope).await?;
+    Ok(Json(
+        tokens.into_iter().map(|t| token_view(t, &names)).collect(),
+    ))
+}
+
+/// `DELETE /tokens/{id}`: revokes a token at once on this coordinator (and
+/// within the token cache's lifetime, 2 s by default, on the others).
+pub async fn revoke_token(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+) -> ApiResult<Json<TokenView>> {
+    let scope = managed_team(&caller)?;
+    let token = TokenId(parse_id("token", &id)?);
+    let revoked = state.store.revoke_token(scope, token, now_ms()).await?;
+    state.gate.forget(token);
+    let names = team_names(&state).await?;
+    Ok(Json(token_view(revoked, &names)))
+}
+
+fn team_view(t: apex_store::TeamRecord) -> TeamView {
+    TeamView {
+        id: t.id.0,
+        name: t.name,
+        fleet: t.fleet,
+        limits: apex_proto::TeamLimits {
+            weight: t.limits.weight,
+            max_active_jobs: t.limits.max_active_jobs,
+            max_queued_evaluations: t.limits.max_queued_evaluations,
+            max_stored_evaluations: t.limits.max_stored_evaluations,
+            max_job_cost: t.limits.max_job_cost,
+        },
+        usage: apex_proto::TeamUsage {
+            active_jobs: t.usage.active_jobs,
+            queued_evaluations: t.usage.queued_evaluations,
+            stored_evaluations: t.usage.stored_evaluations,
+        },
+    }
+}
+
+/// `GET /teams`: weight, limits and usage of every team (the operator) or of
+/// the caller's own (a team admin).
+pub async fn list_teams(
+    State(state): State<AppState>,
+    caller: Caller,
+) -> ApiResult<Json<Vec<TeamView>>> {
+    let ids: Vec<TeamId> = match managed_team(&caller)? {
+        Some(own) => vec![own],
+        None => state
+            .store
+            .list_teams()
+            .await?
+            .into_iter()
+            .map(|t| t.id)
+            .collect(),
+    };
+    let mut views = Vec::with_capacity(ids.len());
+    for id in ids {
+        views.push(team_view(state.store.team_record(id).await?));
+    }
+    Ok(Json(views))
+}
+
+/// `PATCH /teams/{id}`: the operator sets a team's weight and limits.
+pub async fn update_team(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+    ApiJson(req): ApiJson<TeamLimitsUpdate>,
+) -> ApiResult<Json<TeamView>> {
+    caller.require_super_admin()?;
+    let team = TeamId(parse_id("team", &id)?);
+    let update = apex_store::LimitsUpdate {
+        weight: req.weight,
+        max_active_jobs: req.max_active_jobs,
+        max_queued_evaluations: req.max_queued_evaluations,
+        max_stored_evaluations: req.max_stored_evaluations,
+        max_job_cost: req.max_job_cost,
+    };
+    Ok(Json(team_view(
+        state.store.set_team_limits(team, &update).await?,
+    )))
 }
 
 // ---- operations -----------------------------------------------------------

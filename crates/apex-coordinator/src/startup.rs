@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use apex_store::{Store, StoreError};
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{get, post};
+use axum::routing::{get, patch, post};
 use axum::Router;
 use tokio::net::TcpListener;
 use tokio::sync::{watch, Notify};
@@ -32,13 +32,19 @@ pub enum StartupError {
     },
     #[error("serving HTTP")]
     Serve(#[source] std::io::Error),
+    /// A weak `APEX_ADMIN_TOKEN` or `APEX_WORKER_TOKEN`: bad input.
+    #[error("{0}")]
+    WeakCredential(String),
 }
 
 /// Every route of API v1 and the operational ones.
 pub fn router(state: AppState) -> Router {
     let v1 = Router::new()
         .route("/jobs", post(routes::submit_job).get(routes::list_jobs))
-        .route("/jobs/{id}", get(routes::show_job))
+        .route(
+            "/jobs/{id}",
+            get(routes::show_job).delete(routes::delete_job),
+        )
         .route("/jobs/{id}/cancel", post(routes::cancel_job))
         .route("/jobs/{id}/pause", post(routes::pause_job))
         .route("/jobs/{id}/resume", post(routes::resume_job))
@@ -88,7 +94,13 @@ pub fn router(state: AppState) -> Router {
             )),
         )
         .route("/leases/{id}/release", post(routes::release))
-        .route("/tokens", post(routes::create_token))
+        .route(
+            "/tokens",
+            post(routes::create_token).get(routes::list_tokens),
+        )
+        .route("/tokens/{id}", axum::routing::delete(routes::revoke_token))
+        .route("/teams", get(routes::list_teams))
+        .route("/teams/{id}", patch(routes::update_team))
         .layer(axum::middleware::from_fn(run_to_completion));
     // The dashboard's page and assets: static, no state; the API and the
     // operational routes below are matched first, and anything else still
@@ -154,9 +166,13 @@ pub struct Application {
 }
 
 impl Application {
-    /// Opens the database (applying migrations), makes sure the admin team
-    /// exists, and binds the listener.
+    /// Refuses weak credentials ([`Config::check_credentials`]), opens the
+    /// database (applying migrations), makes sure the admin team exists,
+    /// and binds the listener.
     pub async fn build(config: Config) -> Result<Application, StartupError> {
+        config
+            .check_credentials()
+            .map_err(StartupError::WeakCredential)?;
         let store = Store::connect(&config.database_url).await?;
         Self::build_with_store(config, store).await
     }
@@ -166,7 +182,12 @@ impl Application {
         config: Config,
         store: Store,
     ) -> Result<Application, StartupError> {
+        config
+            .check_credentials()
+            .map_err(StartupError::WeakCredential)?;
         let admin_team = routes::ensure_team(&store, ADMIN_TEAM).await?;
+        // Results its workers report may serve every team from the cache.
+        store.set_fleet_team(admin_team).await?;
         let listener =
             TcpListener::bind(&config.bind)
                 .await
@@ -189,6 +210,12 @@ impl Application {
             store,
             leases,
             reports,
+            gate: Arc::new(crate::auth::Gatekeeper::new(
+                config.auth_failures_per_minute,
+                config.token_cache_ttl,
+            )),
+            streams: crate::slots::StreamSlots::new(config.event_streams_per_token),
+            setups: crate::slots::SetupSlots::new(config.setup_slots, config.setup_timeout),
             config: Arc::new(config),
             admin_team,
             problems: ProblemCache::default(),
@@ -245,13 +272,18 @@ impl Application {
         // file descriptors) instead of spinning; a graceful shutdown stops
         // accepting, then waits for the requests in flight — long-polls and
         // event streams watch the same signal and end at once.
-        let served = axum::serve(listener, router(state))
-            .with_graceful_shutdown(async move {
-                shutdown.await;
-                tracing::info!("shutting down");
-                let _ = tx.send(true);
-            })
-            .await;
+        // With each connection's peer address: the brake on failed
+        // authentications counts per client address.
+        let served = axum::serve(
+            listener,
+            router(state).into_make_service_with_connect_info::<std::net::SocketAddr>(),
+        )
+        .with_graceful_shutdown(async move {
+            shutdown.await;
+            tracing::info!("shutting down");
+            let _ = tx.send(true);
+        })
+        .await;
         let _ = shutdown_tx.send(true);
         if let Err(e) = driver.await {
             tracing::warn!(error = %e, "the driver task ended abnormally");

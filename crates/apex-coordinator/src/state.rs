@@ -4,11 +4,23 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use apex_store::{Store, TeamId, WorkerId};
+use apex_store::{Store, TeamId, WorkerId, WorkerOwner};
 use tokio::sync::watch;
 
+use crate::auth::Gatekeeper;
 use crate::config::Config;
 use crate::driver::{DriverHandles, ProblemCache};
+use crate::slots::{SetupSlots, StreamSlots};
+
+/// What the handlers keep of a registered worker (also found in the store
+/// after a restart).
+#[derive(Clone, Debug)]
+pub struct WorkerEntry {
+    pub problems: Vec<String>,
+    /// Who registered it; `None` for a worker registered before workers had
+    /// owners (it must register again).
+    pub owner: Option<WorkerOwner>,
+}
 
 /// Cheap to clone: everything is shared.
 #[derive(Clone)]
@@ -21,9 +33,8 @@ pub struct AppState {
     pub driver: DriverHandles,
     /// Turns true when the server shuts down: long-polls return at once.
     pub shutdown: watch::Receiver<bool>,
-    /// Problems each worker registered with (also found in the store after a
-    /// restart).
-    pub workers: Arc<Mutex<HashMap<WorkerId, Vec<String>>>>,
+    /// Registered workers by id.
+    pub workers: Arc<Mutex<HashMap<WorkerId, WorkerEntry>>>,
     /// Last sample of the evaluation counter, for evaluations per second.
     pub rate: Arc<Mutex<Option<(Instant, u64, f64)>>>,
     /// Serves lease requests together (see `dispatch.rs`).
@@ -32,4 +43,10 @@ pub struct AppState {
     pub reports: crate::dispatch::ReportDispatcher,
     /// Simulated traces of the dashboard's solution figures.
     pub figures: crate::plots::FigureCache,
+    /// The brake on failed authentications, the memory of stored tokens.
+    pub gate: Arc<Gatekeeper>,
+    /// Event streams open per token.
+    pub streams: StreamSlots,
+    /// CPU-bound set-ups of submissions, a few at once.
+    pub setups: SetupSlots,
 }

@@ -89,6 +89,33 @@ pub struct ValidJob {
     pub candidates: Vec<NewCandidate>,
 }
 
+/// A submission checked in everything that costs nothing to check: name,
+/// population, seed, budget, settings, the problem's name and options
+/// against their ranges, and its estimated cost. What is left is
+/// [`CheckedJob::build`], which for the corner runs a simulation.
+pub struct CheckedJob {
+    name: String,
+    seed: i64,
+    termination: Termination,
+    settings: Settings,
+    problem: ProblemRef,
+    algorithm: AlgorithmSpec,
+    /// The evaluations the job will have made when it finishes.
+    pub budget_evaluations: u64,
+    /// Budget × the most one evaluation costs ([`apex_problems::evaluation_cost`]),
+    /// in integrator steps.
+    pub estimated_cost: u64,
+}
+
+fn problem_error(e: ProblemError) -> ApiError {
+    match e {
+        ProblemError::Unknown(_) => ApiError::invalid("unknown-problem", e.to_string()),
+        ProblemError::InvalidOptions { .. } => {
+            ApiError::invalid("invalid-problem-options", e.to_string())
+        }
+    }
+}
+
 /// The settings of a job: the preset for its population with the overrides
 /// of `algorithm.settings` applied field by field.
 pub fn settings_of(spec: &AlgorithmSpec) -> Result<Settings, ApiError> {
@@ -163,9 +190,9 @@ fn termination_of(spec: &AlgorithmSpec) -> Result<(Termination, u64), ApiError> 
     }
 }
 
-impl ValidJob {
-    /// Checks everything; slow for the corner (builds the problem).
-    pub fn parse(sub: &JobSubmission) -> Result<ValidJob, ApiError> {
+impl CheckedJob {
+    /// The cheap checks, in the order a person fixes them.
+    pub fn check(sub: &JobSubmission) -> Result<CheckedJob, ApiError> {
         let name = sub.name.trim();
         if name.is_empty() || name.len() > 200 || name.chars().any(char::is_control) {
             return Err(ApiError::invalid(
@@ -188,47 +215,72 @@ impl ValidJob {
         })?;
         let (termination, budget_evaluations) = termination_of(a)?;
         let settings = settings_of(a)?;
-        let built = build_problem(&sub.problem).map_err(|e| match e {
-            ProblemError::Unknown(_) => ApiError::invalid("unknown-problem", e.to_string()),
-            ProblemError::InvalidOptions { .. } => {
-                ApiError::invalid("invalid-problem-options", e.to_string())
-            }
-        })?;
+        let per_evaluation =
+            apex_problems::evaluation_cost(&sub.problem.name, &sub.problem.options)
+                .map_err(problem_error)?;
+        Ok(CheckedJob {
+            name: name.to_owned(),
+            seed,
+            termination,
+            settings,
+            problem: sub.problem.clone(),
+            algorithm: a.clone(),
+            budget_evaluations,
+            estimated_cost: budget_evaluations.saturating_mul(per_evaluation),
+        })
+    }
+
+    /// Builds the problem and starts the optimiser, exactly as a local
+    /// `apex optimize` run does; slow for the corner (it simulates the
+    /// baseline): run it off the async threads.
+    pub fn build(self) -> Result<ValidJob, ApiError> {
+        let built = build_problem(&self.problem).map_err(problem_error)?;
         let problem = built.problem();
+        let seed = self.algorithm.seed;
         let optimiser = match &built {
             BuiltProblem::Corner(c) => Nsga2::with_initial(
                 problem.spec().clone(),
-                settings,
-                a.seed,
+                self.settings,
+                seed,
                 vec![c.baseline_x().to_vec()],
             ),
-            BuiltProblem::Other(_) => Nsga2::new(problem.spec().clone(), settings, a.seed),
+            BuiltProblem::Other(_) => Nsga2::new(problem.spec().clone(), self.settings, seed),
         }
         .map_err(|e| ApiError::invalid("invalid-settings", e.to_string()))?;
         let state = serde_json::to_string(&optimiser).map_err(|e| ApiError::internal(&e))?;
         let candidates = candidates_of(&optimiser);
         let canonical = ProblemRef {
             name: problem.name().to_owned(),
-            options: sub.problem.options.clone(),
+            options: self.problem.options.clone(),
         };
         let budget = Budget {
-            termination,
-            budget_evaluations,
+            termination: self.termination,
+            budget_evaluations: self.budget_evaluations,
             objective_names: problem.spec().objective_names.clone(),
         };
         let new_job = NewJob {
-            name: name.to_owned(),
+            name: self.name,
             problem: canonical.name.clone(),
             problem_spec: serde_json::to_value(&canonical).map_err(|e| ApiError::internal(&e))?,
-            algorithm: serde_json::to_value(a).map_err(|e| ApiError::internal(&e))?,
-            seed,
+            algorithm: serde_json::to_value(&self.algorithm).map_err(|e| ApiError::internal(&e))?,
+            seed: self.seed,
             budget: serde_json::to_value(&budget).map_err(|e| ApiError::internal(&e))?,
             state,
+            budget_evaluations: self.budget_evaluations,
+            estimated_cost: self.estimated_cost,
         };
         Ok(ValidJob {
             new_job,
             candidates,
         })
+    }
+}
+
+impl ValidJob {
+    /// Checks everything ([`CheckedJob::check`], then [`CheckedJob::build`]);
+    /// slow for the corner (builds the problem).
+    pub fn parse(sub: &JobSubmission) -> Result<ValidJob, ApiError> {
+        CheckedJob::check(sub)?.build()
     }
 }
 
@@ -416,5 +468,38 @@ mod tests {
         assert_eq!(v.candidates.len(), 8);
         let budget: Budget = serde_json::from_value(v.new_job.budget).unwrap();
         assert_eq!(budget.budget_evaluations, 24);
+        assert_eq!(v.new_job.budget_evaluations, 24);
+        assert_eq!(
+            v.new_job.estimated_cost, 24,
+            "a benchmark evaluation costs 1"
+        );
+    }
+
+    /// Issue 13: a corner job's cost is its evaluations times the steps of
+    /// one, known before anything is simulated; options out of range are
+    /// refused then too.
+    #[test]
+    fn a_corner_jobs_cost_is_known_before_its_baseline_runs() {
+        let sub = |options: serde_json::Value| -> JobSubmission {
+            serde_json::from_value(json!({
+                "name": "c", "problem": {"name": "corner", "options": options},
+                "algorithm": {"population": 10, "generations": 9}
+            }))
+            .unwrap()
+        };
+        let started = std::time::Instant::now();
+        let checked = CheckedJob::check(&sub(json!({"dt_s": 0.001}))).unwrap();
+        assert_eq!(checked.budget_evaluations, 100);
+        assert_eq!(checked.estimated_cost, 100 * 15_001);
+        let e = CheckedJob::check(&sub(json!({"dt_s": 1e-6})))
+            .err()
+            .unwrap();
+        assert_eq!(e.kind, "invalid-problem-options");
+        assert!(
+            e.detail.contains("dt_s must lie in [0.001, 0.01]"),
+            "{}",
+            e.detail
+        );
+        assert!(started.elapsed() < std::time::Duration::from_millis(200));
     }
 }

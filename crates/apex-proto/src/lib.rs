@@ -28,8 +28,13 @@
 //! | POST | `/workers/{id}/heartbeat` | [`Heartbeat`] → [`HeartbeatAck`] | worker |
 //! | POST | `/leases/{id}/report` | [`ReportRequest`] → [`ReportAck`] | worker (holder) |
 //! | POST | `/leases/{id}/release` | [`ReleaseRequest`] → [`ReleaseAck`] | worker (holder) |
-//! | GET | `/workers` | → `Vec<`[`WorkerView`]`>` | viewer+ |
+//! | GET | `/workers` | → `Vec<`[`WorkerView`]`>`: the team's own workers, and the fleet's as anonymous capacity | viewer+ |
+//! | DELETE | `/jobs/{id}` | → 204: a finished job, its candidates and history deleted | submitter, admin |
 //! | POST | `/tokens` | [`TokenRequest`] → [`TokenCreated`] (201) | admin |
+//! | GET | `/tokens` | → `Vec<`[`TokenView`]`>` (the team's; every team's for the operator) | admin |
+//! | DELETE | `/tokens/{id}` | → [`TokenView`]: revoked | admin |
+//! | GET | `/teams` | → `Vec<`[`TeamView`]`>`: weight, limits and usage | admin |
+//! | PATCH | `/teams/{id}` | [`TeamLimitsUpdate`] → [`TeamView`] | operator (`APEX_ADMIN_TOKEN`) |
 //!
 //! Plus `/healthz`, `/readyz` and `/metrics` (Prometheus text) at the root.
 //! Errors are `application/problem+json` bodies ([`ProblemDetails`], RFC 9457).
@@ -49,6 +54,10 @@ pub const MAX_LEASE_BATCH: u32 = 1_000;
 pub const MAX_LEASE_WAIT_MS: u64 = 60_000;
 /// Largest request body the coordinator accepts [bytes].
 pub const MAX_BODY_BYTES: usize = 1 << 20;
+/// Shortest lifetime a token may be given [s].
+pub const MIN_TOKEN_LIFETIME_S: u64 = 60;
+/// Longest lifetime a token may be given [s]: ten years (none: no expiry).
+pub const MAX_TOKEN_LIFETIME_S: u64 = 10 * 366 * 24 * 3600;
 
 /// Status of a job (lower case on the wire).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -319,11 +328,15 @@ pub struct ReleaseAck {
     pub released: u64,
 }
 
-/// `GET /workers`.
+/// `GET /workers`. A fleet-wide worker (of the admin team) shown to
+/// another team is anonymous capacity: named `fleet`, no counts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WorkerView {
     pub id: Uuid,
     pub name: String,
+    /// A fleet-wide worker (the admin team's): it serves every team.
+    #[serde(default)]
+    pub fleet: bool,
     pub problems: Vec<String>,
     pub threads: u32,
     pub alive: bool,
@@ -365,14 +378,93 @@ pub struct TokenRequest {
     /// Team name; created if new.
     pub team: String,
     pub role: Role,
+    /// Free text for people (at most 200 bytes), shown by `GET /tokens`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+    /// Lifetime in seconds, [`MIN_TOKEN_LIFETIME_S`] to
+    /// [`MAX_TOKEN_LIFETIME_S`]; none: the token does not expire.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expires_in_s: Option<u64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TokenCreated {
+    /// The token's id (for `DELETE /tokens/{id}`); not the secret.
+    pub id: Uuid,
+    /// The secret, shown this once.
     pub token: String,
     pub team: String,
     pub team_id: Uuid,
     pub role: Role,
+    /// When it stops working (ms since the epoch); none: never.
+    pub expires_at_ms: Option<i64>,
+}
+
+/// A token as `GET /tokens` shows it (never its secret).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TokenView {
+    pub id: Uuid,
+    pub team: String,
+    pub team_id: Uuid,
+    pub role: Role,
+    pub label: String,
+    pub created_at_ms: i64,
+    pub expires_at_ms: Option<i64>,
+    /// Its last use, to the minute; none: never used.
+    pub last_used_at_ms: Option<i64>,
+    pub revoked: bool,
+    pub revoked_at_ms: Option<i64>,
+}
+
+/// A team's limits (see `docs/security.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamLimits {
+    /// Share of the fleet against the other teams with work.
+    pub weight: u32,
+    /// Jobs not finished (queued, running, paused) at once.
+    pub max_active_jobs: u64,
+    /// Evaluations still to do over the team's unfinished jobs.
+    pub max_queued_evaluations: u64,
+    /// Evaluations the team's jobs store or will store.
+    pub max_stored_evaluations: u64,
+    /// Estimated cost of one job, in integrator steps.
+    pub max_job_cost: u64,
+}
+
+/// What a team uses of its limits now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamUsage {
+    pub active_jobs: u64,
+    pub queued_evaluations: u64,
+    pub stored_evaluations: u64,
+}
+
+/// `GET /teams`: a team with its weight, limits and usage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TeamView {
+    pub id: Uuid,
+    pub name: String,
+    /// The admin team: its workers serve (and its results may be cached
+    /// for) every team.
+    pub fleet: bool,
+    pub limits: TeamLimits,
+    pub usage: TeamUsage,
+}
+
+/// `PATCH /teams/{id}`: the fields given are set, the others kept.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeamLimitsUpdate {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_active_jobs: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_queued_evaluations: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_stored_evaluations: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_job_cost: Option<u64>,
 }
 
 /// An error answer, `application/problem+json` (RFC 9457).
@@ -384,6 +476,40 @@ pub struct ProblemDetails {
     pub title: String,
     pub status: u16,
     pub detail: String,
+    /// A refused limit (429, 403 `/problems/limit-exceeded`): which one,
+    /// e.g. `max_active_jobs`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<String>,
+    /// The team's use of that limit now.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub current: Option<u64>,
+    /// What the refused request would have added.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub requested: Option<u64>,
+    /// The limit's value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maximum: Option<u64>,
+}
+
+impl ProblemDetails {
+    /// A problem without the limit members.
+    pub fn new(
+        kind: impl Into<String>,
+        title: impl Into<String>,
+        status: u16,
+        detail: impl Into<String>,
+    ) -> Self {
+        ProblemDetails {
+            kind: kind.into(),
+            title: title.into(),
+            status,
+            detail: detail.into(),
+            limit: None,
+            current: None,
+            requested: None,
+            maximum: None,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-use apex_store::{JobAction, LeaseAsk, NewCandidate, NewJob, Store};
+use apex_store::{JobAction, LeaseAsk, NewCandidate, NewJob, Store, WorkerOwner};
 
 mod common;
 use serde_json::json;
@@ -35,11 +35,16 @@ fn main() {
 
 async fn run(engine: &str, store: &Store, asks: usize, batch: usize, rounds: usize) {
     let problems = vec!["zdt1".to_owned()];
+    let fleet = store.create_team("herd-fleet", NOW).await.expect("team").id;
+    let owner = WorkerOwner {
+        team: fleet,
+        credential: "env:worker".into(),
+    };
     let mut workers = Vec::with_capacity(asks);
     for w in 0..asks {
         workers.push(
             store
-                .register_worker(&format!("herd-{w}"), &problems, 1, NOW)
+                .register_worker(&format!("herd-{w}"), &problems, 1, &owner, NOW)
                 .await
                 .expect("worker"),
         );
@@ -60,6 +65,8 @@ async fn run(engine: &str, store: &Store, asks: usize, batch: usize, rounds: usi
             seed: 1,
             budget: json!({}),
             state: "{}".into(),
+            budget_evaluations: population as u64,
+            estimated_cost: population as u64,
         };
         let base = (round * population) as u64;
         let candidates: Vec<NewCandidate> = (0..population as u64)

@@ -10,7 +10,7 @@
 
 use std::time::{Duration, Instant};
 
-use apex_store::{JobAction, NewCandidate, NewJob, ReportItem, Store};
+use apex_store::{JobAction, NewCandidate, NewJob, ReportItem, Store, WorkerOwner};
 use serde_json::json;
 
 const BATCH: usize = 100;
@@ -44,6 +44,8 @@ async fn run(engine: &str, store: &Store, total: u64, workers: usize) {
         seed: 1,
         budget: json!({}),
         state: "{}".into(),
+        budget_evaluations: total,
+        estimated_cost: total,
     };
     let candidates: Vec<NewCandidate> = (0..total)
         .map(|id| NewCandidate {
@@ -70,8 +72,12 @@ async fn run(engine: &str, store: &Store, total: u64, workers: usize) {
         let store = store.clone();
         let problems = problems.clone();
         tasks.push(tokio::spawn(async move {
+            let owner = WorkerOwner {
+                team,
+                credential: "env:worker".into(),
+            };
             let worker = store
-                .register_worker(&format!("bench-{w}"), &problems, 1, NOW)
+                .register_worker(&format!("bench-{w}"), &problems, 1, &owner, NOW)
                 .await
                 .expect("worker");
             let mut done = 0u64;

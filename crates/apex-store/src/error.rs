@@ -1,6 +1,6 @@
 //! The one error type of the store.
 
-use crate::types::JobStatus;
+use crate::types::{JobStatus, Limit};
 
 /// Everything a store operation can refuse or fail with.
 ///
@@ -30,6 +30,17 @@ pub enum StoreError {
     /// `advance_generation` before every candidate of the generation is done.
     #[error("generation {generation} still has candidates to evaluate")]
     GenerationIncomplete { generation: i64 },
+    /// A team limit would be exceeded: nothing was written. `current` is the
+    /// team's use now, `requested` what the refused call would add.
+    #[error(
+        "{limit}: the team uses {current}, this asks for {requested} more, the maximum is {maximum}"
+    )]
+    LimitExceeded {
+        limit: Limit,
+        current: u64,
+        requested: u64,
+        maximum: u64,
+    },
     /// Input the store will not write (bad name, non-finite number, …).
     #[error("invalid input: {0}")]
     InvalidInput(String),
@@ -67,6 +78,43 @@ impl StoreError {
             StoreError::Database(
                 sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut | sqlx::Error::PoolClosed,
             ) => true,
+            _ => self.is_unavailable(),
+        }
+    }
+
+    /// `true` when the database itself is out of reach or refuses to work:
+    /// the connection broke or cannot be made, the server is shutting down or
+    /// out of resources, the database was dropped, the SQLite file became
+    /// unreadable. An API answers these 503 (try again later), not 500.
+    pub fn is_unavailable(&self) -> bool {
+        match self {
+            StoreError::Database(
+                sqlx::Error::Io(_)
+                | sqlx::Error::PoolTimedOut
+                | sqlx::Error::PoolClosed
+                | sqlx::Error::WorkerCrashed
+                | sqlx::Error::Protocol(_)
+                | sqlx::Error::Tls(_),
+            ) => true,
+            StoreError::Database(sqlx::Error::Database(e)) => {
+                let Some(code) = e.code() else { return false };
+                match code.parse::<i64>() {
+                    // SQLite: IOERR (10), CORRUPT (11), CANTOPEN (14),
+                    // NOTADB (26): the file is gone or unreadable.
+                    Ok(n) => matches!(n & 0xff, 10 | 11 | 14 | 26),
+                    // PostgreSQL: connection exceptions (08…), operator
+                    // intervention such as a shutdown or a terminated
+                    // backend (57P…), insufficient resources (53…), system
+                    // errors (58…), and a database that no longer exists.
+                    Err(_) => {
+                        code.starts_with("08")
+                            || code.starts_with("57P")
+                            || code.starts_with("53")
+                            || code.starts_with("58")
+                            || code == "3D000"
+                    }
+                }
+            }
             _ => false,
         }
     }

@@ -20,8 +20,9 @@
 //! let store = Store::connect("sqlite://apex.db").await?;
 //! let now = 1_700_000_000_000;
 //! let team = store.create_team("vehicle-dynamics", now).await?.id;
-//! let token = store.create_token(team, Role::Submitter, "ci", now).await?;
-//! assert!(store.authenticate(&token.secret).await?.is_some());
+//! let spec = TokenSpec { role: Role::Submitter, label: "ci".into(), expires_at: None };
+//! let token = store.create_token(team, &spec, now).await?;
+//! assert!(store.authenticate(&token.secret, now).await?.is_some());
 //!
 //! let job = NewJob {
 //!     name: "dlc sweep".into(),
@@ -31,13 +32,16 @@
 //!     seed: 7,
 //!     budget: json!({"evaluations": 10_000}),
 //!     state: "…optimiser state after the first ask…".into(),
+//!     budget_evaluations: 10_000,
+//!     estimated_cost: 10_000,
 //! };
 //! let first = vec![NewCandidate { id: 0, x: json!([0.1, 0.2]) }];
 //! let job = store.create_job(team, &job, &first, now).await?;
 //! store.apply_action(team, job.id, JobAction::Start, now).await?;
 //!
 //! // A worker:
-//! let worker = store.register_worker("rack-1", &["dlc".into()], 16, now).await?;
+//! let owner = WorkerOwner { team, credential: format!("token:{}", token.id) };
+//! let worker = store.register_worker("rack-1", &["dlc".into()], 16, &owner, now).await?;
 //! if let Some(lease) = store.lease_batch(worker, 100, 30_000, &["dlc".into()], now).await? {
 //!     let results: Vec<ReportItem> = lease.items.iter().map(|c| ReportItem {
 //!         job_id: c.job_id,
@@ -57,13 +61,13 @@
 //!
 //! | table | key | what |
 //! |-------|-----|------|
-//! | `teams` | id | name (unique) |
-//! | `tokens` | id | team, role, **SHA-256 of the secret** (unique), label, revoked |
+//! | `teams` | id | name (unique), fair-share weight, limits (NULL: default), fleet mark |
+//! | `tokens` | id | team, role, **SHA-256 of the secret** (unique), label, revoked, expiry, last use |
 //! | `jobs` | id | team, name, problem name, problem spec + its hash, algorithm, seed, budget, status, optimiser state, generation, evaluations, cache hits, hypervolume, **version**, failure reason, timestamps |
 //! | `candidates` | (job, candidate id) | generation, decision vector `x`, its cache key, status `pending`/`leased`/`done`, lease id, result |
 //! | `leases` | id | worker, state `active`/`completed`/`released`/`expired`, item count, expiry |
-//! | `workers` | id | name, problems, threads, last seen, evaluations reported |
-//! | `eval_cache` | cache key (16 bytes) | result |
+//! | `workers` | id | name, problems, threads, last seen, evaluations reported, owning team and credential |
+//! | `eval_cache` | (cache key (16 bytes), producing team) | result |
 //! | `generations` | (job, generation) | evaluations, hypervolume, feasible share, front: the history |
 //! | `counters` | name | `leases_expired` |
 //!
@@ -80,9 +84,10 @@
 //! # The lease protocol
 //!
 //! 1. [`Store::lease_batch`] takes up to `n` pending candidates of running jobs
-//!    whose problem the worker can simulate (oldest job first, then candidate id),
-//!    marks them `leased` under one new lease and returns them with the lease
-//!    deadline. A leased candidate is invisible to every other lease.
+//!    whose problem the worker can simulate (shared fairly between teams by
+//!    weight and between a team's jobs, see `fair.rs`; by candidate id within
+//!    a job), marks them `leased` under one new lease and returns them with
+//!    the lease deadline. A leased candidate is invisible to every other lease.
 //! 2. The worker heartbeats with [`Store::extend_lease`], hands back unfinished
 //!    work with [`Store::release_lease`], and sends results with [`Store::report`].
 //! 3. [`Store::expire_leases`] (called periodically by any coordinator) puts the
@@ -102,11 +107,13 @@
 //!
 //! Accepted results also fill the evaluation cache, keyed by [`cache_key`]
 //! of (hash of the canonical JSON of the problem spec, hash of the canonical
-//! JSON of `x`, see [`json_hash`]); the key is computed once, when the
-//! candidate is stored. Candidates stored by [`Store::create_job`] and
-//! [`Store::advance_generation`] whose key is in the cache are marked done at
-//! once, in the same transaction, so identical decision vectors are not
-//! simulated twice.
+//! JSON of `x`, see [`json_hash`]) and by the team of the reporting worker;
+//! the key is computed once, when the candidate is stored. Candidates stored
+//! by [`Store::create_job`] and [`Store::advance_generation`] whose key is in
+//! the cache *from a worker of the job's own team or of the fleet team* are
+//! marked done at once, in the same transaction, so identical decision
+//! vectors are not simulated twice — and one team's workers can never answer
+//! another team's candidates (`docs/security.md`).
 //!
 //! # Why advancing a generation is a compare-and-swap
 //!
@@ -155,6 +162,7 @@
 //! SQLite writer keeps a 32 MiB page cache and checkpoints every 16 MiB of WAL.
 
 mod error;
+mod fair;
 mod hash;
 mod migrate;
 mod postgres;
@@ -181,6 +189,10 @@ pub const MAX_BATCH: usize = 10_000;
 
 /// Longest lease, and longest extension: one day.
 pub const MAX_LEASE_MS: i64 = 24 * 60 * 60 * 1000;
+
+/// A token's last use is kept to this resolution (one minute), so that
+/// using a token costs a write at most once a minute.
+pub const TOKEN_USE_RESOLUTION_MS: i64 = 60_000;
 
 /// Which engine a [`Store`] runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -289,37 +301,67 @@ impl Store {
 
     /// A new bearer token. The returned secret is not stored (only its
     /// SHA-256 is) and cannot be recovered: show it once.
-    pub async fn create_token(
+    pub async fn create_token(&self, team: TeamId, spec: &TokenSpec, now: i64) -> Result<NewToken> {
+        dispatch!(self.create_token(team, spec, now))
+    }
+
+    /// The team and role of a presented secret; `None` for unknown, revoked
+    /// or expired (at `now`) secrets.
+    pub async fn authenticate(&self, secret: &str, now: i64) -> Result<Option<TokenInfo>> {
+        dispatch!(self.authenticate(secret, now))
+    }
+
+    /// Records that the token was used at `now`, to the minute: a token
+    /// last marked less than [`TOKEN_USE_RESOLUTION_MS`] ago is left as it
+    /// is (one write per token and minute at most).
+    pub async fn touch_token(&self, token: TokenId, now: i64) -> Result<()> {
+        dispatch!(self.touch_token(token, now))
+    }
+
+    /// Revokes a token of `team` (`None`: of any team); again: no error.
+    pub async fn revoke_token(
         &self,
-        team: TeamId,
-        role: Role,
-        label: &str,
+        team: Option<TeamId>,
+        token: TokenId,
         now: i64,
-    ) -> Result<NewToken> {
-        dispatch!(self.create_token(team, role, label, now))
-    }
-
-    /// The team and role of a presented secret; `None` for unknown or revoked
-    /// secrets.
-    pub async fn authenticate(&self, secret: &str) -> Result<Option<TokenInfo>> {
-        dispatch!(self.authenticate(secret))
-    }
-
-    /// Revokes one of the team's tokens (again: no error).
-    pub async fn revoke_token(&self, team: TeamId, token: TokenId, now: i64) -> Result<()> {
+    ) -> Result<TokenRecord> {
         dispatch!(self.revoke_token(team, token, now))
     }
 
-    /// The team's tokens, oldest first.
-    pub async fn list_tokens(&self, team: TeamId) -> Result<Vec<TokenRecord>> {
+    /// The tokens of `team` (`None`: of every team), oldest first.
+    pub async fn list_tokens(&self, team: Option<TeamId>) -> Result<Vec<TokenRecord>> {
         dispatch!(self.list_tokens(team))
+    }
+
+    // ---- team limits ----------------------------------------------------------
+
+    /// A team with its weight, limits (defaults where none is set) and usage.
+    pub async fn team_record(&self, team: TeamId) -> Result<TeamRecord> {
+        dispatch!(self.team_record(team))
+    }
+
+    /// Changes a team's weight and limits (`None` fields stay); answers the
+    /// team as it is now.
+    pub async fn set_team_limits(&self, team: TeamId, update: &LimitsUpdate) -> Result<TeamRecord> {
+        validate::limits_update(update)?;
+        dispatch!(self.set_team_limits(team, update))
+    }
+
+    /// Marks `team` as the fleet's (the admin team): results its workers
+    /// report serve every team's jobs from the evaluation cache. One team
+    /// holds the mark at a time.
+    pub async fn set_fleet_team(&self, team: TeamId) -> Result<()> {
+        dispatch!(self.set_fleet_team(team))
     }
 
     // ---- jobs ---------------------------------------------------------------
 
     /// Stores a job (status queued, generation 0) together with its first
     /// generation's candidates, in one transaction: either all of it is written
-    /// or nothing. Candidates found in the evaluation cache are done at once.
+    /// or nothing. Candidates found in the evaluation cache (from a result of
+    /// the team's own workers or the fleet's) are done at once. The team's
+    /// limits are checked in the same transaction: over one,
+    /// [`StoreError::LimitExceeded`] and nothing is written.
     pub async fn create_job(
         &self,
         team: TeamId,
@@ -397,6 +439,14 @@ impl Store {
     ) -> Result<JobStatus> {
         self.set_status(team, id, action.from_states(), action.target(), now)
             .await
+    }
+
+    /// Deletes one of the team's finished (completed, cancelled or failed)
+    /// jobs with its candidates and history: what frees its share of the
+    /// team's stored evaluations. A job not finished is
+    /// [`StoreError::InvalidTransition`]-like [`StoreError::Conflict`].
+    pub async fn delete_job(&self, team: TeamId, id: JobId) -> Result<()> {
+        dispatch!(self.delete_job(team, id))
     }
 
     /// Marks a non-terminal job failed with a reason (the coordinator's call,
@@ -618,21 +668,41 @@ impl Store {
 
     // ---- evaluation cache ---------------------------------------------------
 
-    /// A cached result for (problem hash, x hash), see [`json_hash`].
-    pub async fn cached_result(&self, problem_hash: &str, x_hash: &str) -> Result<Option<Value>> {
-        dispatch!(self.cached_result(problem_hash, x_hash))
+    /// A cached result for (problem hash, x hash) (see [`json_hash`]) that
+    /// may serve a job of `team`: produced by a worker of that team or of
+    /// the fleet team ([`Store::set_fleet_team`]).
+    pub async fn cached_result(
+        &self,
+        team: TeamId,
+        problem_hash: &str,
+        x_hash: &str,
+    ) -> Result<Option<Value>> {
+        dispatch!(self.cached_result(team, problem_hash, x_hash))
     }
 
     // ---- workers ------------------------------------------------------------
 
+    /// A new worker, bound to the credential that registers it.
     pub async fn register_worker(
         &self,
         name: &str,
         problems: &[String],
         threads: u32,
+        owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
-        dispatch!(self.register_worker(name, problems, threads, now))
+        validate::owner(owner)?;
+        dispatch!(self.register_worker(name, problems, threads, owner, now))
+    }
+
+    /// One worker (alive when seen within `alive_window_ms` before `now`).
+    pub async fn worker(
+        &self,
+        worker: WorkerId,
+        now: i64,
+        alive_window_ms: i64,
+    ) -> Result<Option<WorkerInfo>> {
+        dispatch!(self.worker(worker, now, alive_window_ms))
     }
 
     /// Records that the worker is alive.

@@ -36,6 +36,11 @@ pub(crate) const SQLITE: Embedded = &[
         "best objectives",
         include_str!("../../../migrations/sqlite/0004_best_objectives.sql"),
     ),
+    (
+        5,
+        "tenancy",
+        include_str!("../../../migrations/sqlite/0005_tenancy.sql"),
+    ),
 ];
 
 pub(crate) const POSTGRES: Embedded = &[
@@ -63,6 +68,11 @@ pub(crate) const POSTGRES: Embedded = &[
         5,
         "best objectives",
         include_str!("../../../migrations/postgres/0005_best_objectives.sql"),
+    ),
+    (
+        6,
+        "tenancy",
+        include_str!("../../../migrations/postgres/0006_tenancy.sql"),
     ),
 ];
 

@@ -14,7 +14,7 @@ use crate::error::map_constraint;
 use crate::hash::{cache_key, new_secret, secret_hash};
 use crate::types::*;
 use crate::validate::{self, collect_results, parse_json, stored_u64, summary_of, LeaseRow};
-use crate::{migrate, Result, StoreError, StoreOptions};
+use crate::{fair, migrate, Result, StoreError, StoreOptions};
 
 #[derive(Clone, Debug)]
 pub(crate) struct PgStore {
@@ -144,6 +144,9 @@ impl JobRow {
     }
 }
 
+const WORKER_COLUMNS: &str =
+    "id, name, problems, threads, registered_at, last_seen_at, evaluations, team_id, credential";
+
 struct WorkerRow {
     id: Uuid,
     name: String,
@@ -152,11 +155,15 @@ struct WorkerRow {
     registered_at: i64,
     last_seen_at: i64,
     evaluations: i64,
+    team_id: Option<Uuid>,
+    credential: Option<String>,
 }
 
 impl<'r> FromRow<'r, PgRow> for WorkerRow {
     fn from_row(row: &'r PgRow) -> sqlx::Result<Self> {
         Ok(WorkerRow {
+            team_id: row.try_get("team_id")?,
+            credential: row.try_get("credential")?,
             id: row.try_get("id")?,
             name: row.try_get("name")?,
             problems: row.try_get("problems")?,
@@ -274,25 +281,25 @@ impl PgStore {
     pub(crate) async fn create_token(
         &self,
         team: TeamId,
-        role: Role,
-        label: &str,
+        spec: &TokenSpec,
         now: i64,
     ) -> Result<NewToken> {
-        validate::label(label)?;
+        validate::token_spec(spec, now)?;
         let token = NewToken {
             id: TokenId::new_random(),
             secret: new_secret(),
         };
         sqlx::query(
-            "INSERT INTO tokens (id, team_id, role, secret_sha256, label, created_at) \
-             VALUES ($1, $2, $3, $4, $5, $6)",
+            "INSERT INTO tokens (id, team_id, role, secret_sha256, label, created_at, expires_at) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(token.id.0)
         .bind(team.0)
-        .bind(role.as_str())
+        .bind(spec.role.as_str())
         .bind(secret_hash(&token.secret))
-        .bind(label)
+        .bind(&spec.label)
         .bind(now)
+        .bind(spec.expires_at)
         .execute(&self.pool)
         .await
         .map_err(|e| {
@@ -307,61 +314,150 @@ impl PgStore {
         Ok(token)
     }
 
-    pub(crate) async fn authenticate(&self, secret: &str) -> Result<Option<TokenInfo>> {
-        let row: Option<(Uuid, Uuid, String)> = sqlx::query_as(
-            "SELECT id, team_id, role FROM tokens WHERE secret_sha256 = $1 AND NOT revoked",
+    pub(crate) async fn authenticate(&self, secret: &str, now: i64) -> Result<Option<TokenInfo>> {
+        let row: Option<(Uuid, Uuid, String, Option<i64>)> = sqlx::query_as(
+            "SELECT id, team_id, role, expires_at FROM tokens \
+             WHERE secret_sha256 = $1 AND NOT revoked AND (expires_at IS NULL OR expires_at > $2)",
         )
         .bind(secret_hash(secret))
+        .bind(now)
         .fetch_optional(&self.pool)
         .await?;
-        row.map(|(token, team, role)| {
+        row.map(|(token, team, role, expires_at)| {
             Ok(TokenInfo {
                 token_id: TokenId(token),
                 team_id: TeamId(team),
                 role: validate::parse_role(&role)?,
+                expires_at,
             })
         })
         .transpose()
     }
 
-    pub(crate) async fn revoke_token(&self, team: TeamId, token: TokenId, now: i64) -> Result<()> {
-        let done = sqlx::query(
-            "UPDATE tokens SET revoked = TRUE, revoked_at = coalesce(revoked_at, $1) \
-             WHERE id = $2 AND team_id = $3",
+    pub(crate) async fn touch_token(&self, token: TokenId, now: i64) -> Result<()> {
+        sqlx::query(
+            "UPDATE tokens SET last_used_at = $1 WHERE id = $2 \
+             AND (last_used_at IS NULL OR last_used_at <= $1 - $3)",
         )
         .bind(now)
         .bind(token.0)
-        .bind(team.0)
+        .bind(crate::TOKEN_USE_RESOLUTION_MS)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    pub(crate) async fn revoke_token(
+        &self,
+        team: Option<TeamId>,
+        token: TokenId,
+        now: i64,
+    ) -> Result<TokenRecord> {
+        let done = sqlx::query(
+            "UPDATE tokens SET revoked = TRUE, revoked_at = coalesce(revoked_at, $1) \
+             WHERE id = $2 AND ($3::uuid IS NULL OR team_id = $3)",
+        )
+        .bind(now)
+        .bind(token.0)
+        .bind(team.map(|t| t.0))
         .execute(&self.pool)
         .await?;
         if done.rows_affected() == 0 {
             return Err(StoreError::NotFound { what: "token" });
         }
-        Ok(())
+        self.list_tokens(team)
+            .await?
+            .into_iter()
+            .find(|t| t.id == token)
+            .ok_or(StoreError::NotFound { what: "token" })
     }
 
-    pub(crate) async fn list_tokens(&self, team: TeamId) -> Result<Vec<TokenRecord>> {
-        type Row = (Uuid, String, String, i64, bool, Option<i64>);
+    pub(crate) async fn list_tokens(&self, team: Option<TeamId>) -> Result<Vec<TokenRecord>> {
+        type Row = (
+            Uuid,
+            Uuid,
+            String,
+            String,
+            i64,
+            bool,
+            Option<i64>,
+            Option<i64>,
+            Option<i64>,
+        );
         let rows: Vec<Row> = sqlx::query_as(
-            "SELECT id, role, label, created_at, revoked, revoked_at FROM tokens \
-             WHERE team_id = $1 ORDER BY created_at, id",
+            "SELECT id, team_id, role, label, created_at, revoked, revoked_at, expires_at, \
+             last_used_at FROM tokens WHERE $1::uuid IS NULL OR team_id = $1 \
+             ORDER BY created_at, id",
         )
-        .bind(team.0)
+        .bind(team.map(|t| t.0))
         .fetch_all(&self.pool)
         .await?;
         rows.into_iter()
-            .map(|(token, role, label, created_at, revoked, revoked_at)| {
-                Ok(TokenRecord {
-                    id: TokenId(token),
-                    team_id: team,
-                    role: validate::parse_role(&role)?,
-                    label,
-                    created_at,
-                    revoked,
-                    revoked_at,
-                })
-            })
+            .map(
+                |(token, team, role, label, created_at, revoked, revoked_at, expires_at, used)| {
+                    Ok(TokenRecord {
+                        id: TokenId(token),
+                        team_id: TeamId(team),
+                        role: validate::parse_role(&role)?,
+                        label,
+                        created_at,
+                        revoked,
+                        revoked_at,
+                        expires_at,
+                        last_used_at: used,
+                    })
+                },
+            )
             .collect()
+    }
+
+    // ---- team limits ----------------------------------------------------------
+
+    pub(crate) async fn team_record(&self, team: TeamId) -> Result<TeamRecord> {
+        let mut conn = self.pool.acquire().await?;
+        team_record_in(&mut conn, team, false).await
+    }
+
+    pub(crate) async fn set_team_limits(
+        &self,
+        team: TeamId,
+        update: &LimitsUpdate,
+    ) -> Result<TeamRecord> {
+        let mut tx = self.begin().await?;
+        let done = sqlx::query(
+            "UPDATE teams SET weight = coalesce($1, weight), \
+             max_active_jobs = coalesce($2, max_active_jobs), \
+             max_queued_evaluations = coalesce($3, max_queued_evaluations), \
+             max_stored_evaluations = coalesce($4, max_stored_evaluations), \
+             max_job_cost = coalesce($5, max_job_cost) WHERE id = $6",
+        )
+        .bind(update.weight.map(i64::from))
+        .bind(update.max_active_jobs.map(validate::limit_value))
+        .bind(update.max_queued_evaluations.map(validate::limit_value))
+        .bind(update.max_stored_evaluations.map(validate::limit_value))
+        .bind(update.max_job_cost.map(validate::limit_value))
+        .bind(team.0)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound { what: "team" });
+        }
+        let record = team_record_in(&mut tx, team, false).await?;
+        tx.commit().await?;
+        Ok(record)
+    }
+
+    pub(crate) async fn set_fleet_team(&self, team: TeamId) -> Result<()> {
+        let done = sqlx::query(
+            "UPDATE teams SET fleet = (id = $1) WHERE EXISTS (SELECT 1 FROM teams WHERE id = $1)",
+        )
+        .bind(team.0)
+        .execute(&self.pool)
+        .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound { what: "team" });
+        }
+        Ok(())
     }
 
     // ---- jobs ---------------------------------------------------------------
@@ -384,10 +480,16 @@ impl PgStore {
         let rows = validate::candidates(candidates, &encoded.problem_hash)?;
         let job_id = JobId::new_random();
         let mut tx = self.begin().await?;
+        // The team row is locked first: two submissions of one team take
+        // turns here, so they cannot both take the last slot of a limit.
+        let team_now = team_record_in(&mut tx, team, true).await?;
+        team_now
+            .limits
+            .admit(&team_now.usage, job.budget_evaluations, job.estimated_cost)?;
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-             seed, budget, status, generation, created_at, updated_at) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $11, 0, $10, $10)",
+             seed, budget, status, generation, created_at, updated_at, budget_evaluations) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $11, 0, $10, $10, $12)",
         )
         .bind(job_id.0)
         .bind(team.0)
@@ -400,6 +502,7 @@ impl PgStore {
         .bind(&encoded.budget)
         .bind(now)
         .bind(status.as_str())
+        .bind(encoded.budget_evaluations)
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -515,6 +618,47 @@ impl PgStore {
         .await?;
         tx.commit().await?;
         Ok(current)
+    }
+
+    pub(crate) async fn delete_job(&self, team: TeamId, job: JobId) -> Result<()> {
+        let status: Option<String> =
+            sqlx::query_scalar("SELECT status FROM jobs WHERE id = $1 AND team_id = $2")
+                .bind(job.0)
+                .bind(team.0)
+                .fetch_optional(&self.pool)
+                .await?;
+        let status = validate::parse_status(&status.ok_or(StoreError::NotFound { what: "job" })?)?;
+        validate::deletable(job, status)?;
+        // In slices, as on SQLite: no transaction holds millions of rows.
+        loop {
+            let n = sqlx::query(
+                "DELETE FROM candidates WHERE (job_id, candidate_id) IN \
+                 (SELECT job_id, candidate_id FROM candidates WHERE job_id = $1 LIMIT $2)",
+            )
+            .bind(job.0)
+            .bind(validate::DELETE_SLICE)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+            if n == 0 {
+                break;
+            }
+        }
+        let mut tx = self.begin().await?;
+        let status: Option<String> =
+            sqlx::query_scalar("SELECT status FROM jobs WHERE id = $1 AND team_id = $2 FOR UPDATE")
+                .bind(job.0)
+                .bind(team.0)
+                .fetch_optional(&mut *tx)
+                .await?;
+        let status = validate::parse_status(&status.ok_or(StoreError::NotFound { what: "job" })?)?;
+        validate::deletable(job, status)?;
+        sqlx::query("DELETE FROM jobs WHERE id = $1")
+            .bind(job.0)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
     }
 
     // ---- candidates and generations ----------------------------------------
@@ -877,47 +1021,107 @@ impl PgStore {
         // Per share: (ask index, [(created_at, job, candidate, generation, x)]).
         type Pick = (i64, Uuid, i64, i64, String);
         let mut shares: Vec<(usize, Vec<Pick>)> = Vec::new();
+        // Candidates this call has picked so far, by job: in flight for the
+        // fair share, and not to be picked again by a later group (rows
+        // locked by this transaction are not skipped by its own SKIP LOCKED).
+        let mut taken: HashMap<Uuid, BTreeSet<i64>> = HashMap::new();
         for group in validate::group_asks(asks, &known) {
             let first = &asks[group[0].0];
-            let need: i64 = group
+            let need: u64 = group
                 .iter()
-                .map(|&(_, n)| count(n))
-                .fold(0i64, i64::saturating_add);
-            // Job by job (oldest first), each walking `candidates_open` in
-            // candidate order. Not a prepared statement: PostgreSQL's generic
-            // plan for it (no LIMIT or array known) hash-joins the whole table.
-            // Rows locked by this transaction for an earlier group are
-            // returned again (a transaction does not skip its own locks), so
-            // they are filtered out below.
-            let taken: BTreeSet<(Uuid, i64)> = shares
-                .iter()
-                .flat_map(|(_, s)| s.iter().map(|p| (p.1, p.2)))
-                .collect();
-            let mut picks: Vec<Pick> = sqlx::query_as(
-                "SELECT j.created_at, c.job_id, c.candidate_id, c.generation, c.x FROM ( \
-                     SELECT id, generation, created_at FROM jobs \
-                     WHERE status = 'running' AND problem = ANY($1::text[]) \
-                       AND ($2::uuid IS NULL OR team_id = $2) \
-                     ORDER BY created_at, id) j \
-                 CROSS JOIN LATERAL ( \
-                     SELECT job_id, candidate_id, generation, x FROM candidates \
-                     WHERE job_id = j.id AND generation = j.generation \
-                       AND status = 'pending' AND status <> 'done' \
-                     ORDER BY candidate_id \
-                     LIMIT $3 \
-                     FOR UPDATE SKIP LOCKED) c \
-                 LIMIT $3",
+                .map(|&(_, n)| n as u64)
+                .fold(0u64, u64::saturating_add);
+            // The running jobs that can serve this group, least recently
+            // served first (the fair share's tie-break, see `fair.rs`).
+            let group_jobs: Vec<(Uuid, i64, i64, Uuid, i64)> = sqlx::query_as(
+                "SELECT j.id, j.generation, j.created_at, j.team_id, t.weight \
+                 FROM jobs j JOIN teams t ON t.id = j.team_id \
+                 WHERE j.status = 'running' AND j.problem = ANY($1::text[]) \
+                   AND ($2::uuid IS NULL OR j.team_id = $2) \
+                 ORDER BY j.updated_at, j.created_at, j.id",
             )
-            .persistent(false)
             .bind(&first.problems)
             .bind(first.team.map(|t| t.0))
-            .bind(need.saturating_add(count(taken.len())))
             .fetch_all(&mut *tx)
             .await?;
-            picks.retain(|p| !taken.contains(&(p.1, p.2)));
-            picks.sort_by_key(|p| (p.0, p.1, p.2));
-            picks.truncate(usize::try_from(need).unwrap_or(usize::MAX));
-            shares.extend(validate::share_out(&group, picks));
+            if group_jobs.is_empty() {
+                continue;
+            }
+            // What is in flight matters only when there is a choice.
+            let mut leased: HashMap<Uuid, i64> = HashMap::new();
+            if group_jobs.len() > 1 {
+                let ids: Vec<Uuid> = group_jobs.iter().map(|j| j.0).collect();
+                let generations: Vec<i64> = group_jobs.iter().map(|j| j.1).collect();
+                let rows: Vec<(Uuid, i64)> = sqlx::query_as(
+                    "SELECT u.id, (SELECT count(*) FROM candidates c \
+                                   WHERE c.job_id = u.id AND c.generation = u.g \
+                                     AND c.status = 'leased' AND c.status <> 'done') \
+                     FROM unnest($1::uuid[], $2::bigint[]) AS u(id, g)",
+                )
+                .persistent(false)
+                .bind(&ids)
+                .bind(&generations)
+                .fetch_all(&mut *tx)
+                .await?;
+                leased.extend(rows);
+            }
+            let contenders: Vec<fair::Contender> = group_jobs
+                .iter()
+                .map(|(job, _, _, team, weight)| fair::Contender {
+                    team: TeamId(*team),
+                    weight: u64::try_from(*weight).unwrap_or(1).max(1),
+                    in_flight: u64::try_from(leased.get(job).copied().unwrap_or(0)).unwrap_or(0)
+                        + taken.get(job).map_or(0, |t| t.len() as u64),
+                    open: true,
+                })
+                .collect();
+            // One job's pending candidates in candidate order, walking
+            // `candidates_open`. Not a prepared statement: PostgreSQL's
+            // generic plan for it (no LIMIT known) can walk the whole table.
+            let mut picked: Vec<(usize, (i64, String))> = Vec::new();
+            let mut picker = fair::Picker::new(contenders, need);
+            while let Some(round) = picker.round() {
+                for (k, n) in round {
+                    let (job, generation, ..) = group_jobs[k];
+                    let skip = taken.get(&job).map_or(0, BTreeSet::len);
+                    let rows: Vec<(i64, String)> = sqlx::query_as(
+                        "SELECT candidate_id, x FROM candidates \
+                             WHERE job_id = $1 AND generation = $2 \
+                               AND status = 'pending' AND status <> 'done' \
+                             ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED",
+                    )
+                    .persistent(false)
+                    .bind(job)
+                    .bind(generation)
+                    .bind(
+                        count(usize::try_from(n).unwrap_or(usize::MAX)).saturating_add(count(skip)),
+                    )
+                    .fetch_all(&mut *tx)
+                    .await?;
+                    let seen = taken.entry(job).or_default();
+                    let fresh: Vec<(i64, String)> = rows
+                        .into_iter()
+                        .filter(|(c, _)| !seen.contains(c))
+                        .take(usize::try_from(n).unwrap_or(usize::MAX))
+                        .collect();
+                    seen.extend(fresh.iter().map(|(c, _)| *c));
+                    picker.got(k, n, fresh.len() as u64);
+                    picked.extend(fresh.into_iter().map(|p| (k, p)));
+                }
+            }
+            let mut picks: Vec<(usize, Pick)> = picked
+                .into_iter()
+                .map(|(k, (candidate, x))| {
+                    let (job, generation, created_at, ..) = group_jobs[k];
+                    (k, (created_at, job, candidate, generation, x))
+                })
+                .collect();
+            // Job by job (in the fair share's order), each in candidate order.
+            picks.sort_by_key(|(k, p)| (*k, p.2));
+            shares.extend(validate::share_out(
+                &group,
+                picks.into_iter().map(|(_, p)| p).collect(),
+            ));
         }
         let mut answers = validate::initial_lease_answers(&known);
         if shares.is_empty() {
@@ -1146,14 +1350,19 @@ impl PgStore {
 
     pub(crate) async fn cached_result(
         &self,
+        team: TeamId,
         problem_hash: &str,
         x_hash: &str,
     ) -> Result<Option<Value>> {
-        let row: Option<String> =
-            sqlx::query_scalar("SELECT result FROM eval_cache WHERE cache_key = $1")
-                .bind(cache_key(problem_hash, x_hash).to_vec())
-                .fetch_optional(&self.pool)
-                .await?;
+        let row: Option<String> = sqlx::query_scalar(
+            "SELECT result FROM eval_cache WHERE cache_key = $1 \
+             AND (team_id = $2 OR team_id IN (SELECT id FROM teams WHERE fleet)) \
+             ORDER BY team_id = $2 DESC LIMIT 1",
+        )
+        .bind(cache_key(problem_hash, x_hash).to_vec())
+        .bind(team.0)
+        .fetch_optional(&self.pool)
+        .await?;
         row.map(|r| parse_json("result", &r)).transpose()
     }
 
@@ -1164,21 +1373,33 @@ impl PgStore {
         name: &str,
         problems: &[String],
         threads: u32,
+        owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
         let problems = validate::worker(name, problems)?;
         let worker = WorkerId::new_random();
         sqlx::query(
-            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at) \
-             VALUES ($1, $2, $3, $4, $5, $5)",
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
+             team_id, credential) VALUES ($1, $2, $3, $4, $5, $5, $6, $7)",
         )
         .bind(worker.0)
         .bind(name)
         .bind(problems)
         .bind(i64::from(threads))
         .bind(now)
+        .bind(owner.team.0)
+        .bind(&owner.credential)
         .execute(&self.pool)
-        .await?;
+        .await
+        .map_err(|e| {
+            map_constraint(
+                e,
+                || StoreError::Conflict {
+                    what: "worker id collision".into(),
+                },
+                || StoreError::NotFound { what: "team" },
+            )
+        })?;
         Ok(worker)
     }
 
@@ -1197,17 +1418,39 @@ impl PgStore {
         Ok(())
     }
 
+    pub(crate) async fn worker(
+        &self,
+        worker: WorkerId,
+        now: i64,
+        window: i64,
+    ) -> Result<Option<WorkerInfo>> {
+        let sql = format!("SELECT {WORKER_COLUMNS} FROM workers WHERE id = $1");
+        let rows: Vec<WorkerRow> = sqlx::query_as(&sql)
+            .bind(worker.0)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(Self::worker_infos(rows, now, window)?.pop())
+    }
+
     pub(crate) async fn list_workers(&self, now: i64, window: i64) -> Result<Vec<WorkerInfo>> {
-        let rows: Vec<WorkerRow> = sqlx::query_as(
-            "SELECT id, name, problems, threads, registered_at, last_seen_at, evaluations \
-             FROM workers ORDER BY last_seen_at DESC, id",
-        )
-        .fetch_all(&self.pool)
-        .await?;
+        let sql = format!("SELECT {WORKER_COLUMNS} FROM workers ORDER BY last_seen_at DESC, id");
+        let rows: Vec<WorkerRow> = sqlx::query_as(&sql).fetch_all(&self.pool).await?;
+        Self::worker_infos(rows, now, window)
+    }
+
+    fn worker_infos(rows: Vec<WorkerRow>, now: i64, window: i64) -> Result<Vec<WorkerInfo>> {
         rows.into_iter()
             .map(|w| {
+                let owner = match (w.team_id, w.credential) {
+                    (Some(team), Some(credential)) => Some(WorkerOwner {
+                        team: TeamId(team),
+                        credential,
+                    }),
+                    _ => None,
+                };
                 Ok(WorkerInfo {
                     id: WorkerId(w.id),
+                    owner,
                     name: w.name,
                     problems: serde_json::from_str(&w.problems).map_err(|e| {
                         StoreError::Corrupt(format!("workers.problems is not a list: {e}"))
@@ -1313,10 +1556,15 @@ async fn write_generation(
 ) -> Result<(i64, Vec<Option<Lease>>)> {
     let keys: Vec<&[u8]> = rows.iter().map(|c| &c.cache_key[..]).collect();
     // The cache's answers for these decision vectors.
+    // Only what the job's own team or the fleet produced (the job's own
+    // team's rows last: they win, see `cached_results`).
     let hits: Vec<(Vec<u8>, String)> = sqlx::query_as(
-        "SELECT cache_key, result FROM eval_cache WHERE cache_key = ANY($1::bytea[])",
+        "SELECT cache_key, result FROM eval_cache WHERE cache_key = ANY($1::bytea[]) \
+           AND (team_id = $2 OR team_id IN (SELECT id FROM teams WHERE fleet)) \
+         ORDER BY team_id = $2",
     )
     .bind(&keys)
+    .bind(head.team.0)
     .fetch_all(&mut *tx)
     .await?;
     let cached = validate::cached_results(rows, hits);
@@ -1403,20 +1651,22 @@ async fn report_batch_in(
         return Ok(Vec::new());
     }
     let lease_ids: Vec<Uuid> = reports.iter().map(|r| r.0 .0).collect();
-    let rows: Vec<(Uuid, Uuid, String, i64)> = sqlx::query_as(
-        "SELECT id, worker_id, state, expires_at FROM leases \
-         WHERE id = ANY($1) ORDER BY id FOR UPDATE",
+    let rows: Vec<(Uuid, Uuid, Option<Uuid>, String, i64)> = sqlx::query_as(
+        "SELECT l.id, l.worker_id, w.team_id, l.state, l.expires_at \
+         FROM leases l JOIN workers w ON w.id = l.worker_id \
+         WHERE l.id = ANY($1) ORDER BY l.id FOR UPDATE OF l",
     )
     .bind(&lease_ids)
     .fetch_all(&mut **tx)
     .await?;
     let leases: HashMap<LeaseId, LeaseRow> = rows
         .into_iter()
-        .map(|(lease, worker, state, expires_at)| {
+        .map(|(lease, worker, team, state, expires_at)| {
             (
                 LeaseId(lease),
                 LeaseRow {
                     worker_id: WorkerId(worker),
+                    worker_team: team.map(TeamId),
                     state,
                     expires_at,
                 },
@@ -1456,7 +1706,7 @@ async fn report_batch_in(
     if accepted.is_empty() {
         return Ok(answers);
     }
-    let mut writes = validate::batch_writes(reports, &accepted, &candidates)?;
+    let mut writes = validate::batch_writes(reports, &accepted, &leases, &candidates)?;
     // Fenced write: only candidates still leased under the reported lease.
     let done_jobs: Vec<Uuid> = writes.done.iter().map(|d| d.0 .0).collect();
     let done_cids: Vec<i64> = writes.done.iter().map(|d| d.1).collect();
@@ -1485,16 +1735,20 @@ async fn report_batch_in(
         });
     }
     // Sorted keys: two batches of the same vectors lock cache keys in one order.
-    writes.cache.sort_unstable_by(|a, b| a.0.cmp(b.0));
+    writes
+        .cache
+        .sort_unstable_by(|a, b| a.0.cmp(b.0).then(a.1.cmp(&b.1)));
     let keys: Vec<&[u8]> = writes.cache.iter().map(|c| c.0).collect();
-    let texts: Vec<&str> = writes.cache.iter().map(|c| c.1).collect();
+    let teams: Vec<Uuid> = writes.cache.iter().map(|c| c.1 .0).collect();
+    let texts: Vec<&str> = writes.cache.iter().map(|c| c.2).collect();
     sqlx::query(
-        "INSERT INTO eval_cache (cache_key, result, created_at) \
-         SELECT u.k, u.r, $3 FROM UNNEST($1::bytea[], $2::text[]) AS u(k, r) \
-         ORDER BY u.k \
+        "INSERT INTO eval_cache (cache_key, team_id, result, created_at) \
+         SELECT u.k, u.t, u.r, $4 FROM UNNEST($1::bytea[], $2::uuid[], $3::text[]) AS u(k, t, r) \
+         ORDER BY u.k, u.t \
          ON CONFLICT DO NOTHING",
     )
     .bind(&keys)
+    .bind(&teams)
     .bind(&texts)
     .bind(now)
     .execute(&mut **tx)
@@ -1583,7 +1837,55 @@ async fn lease_row(tx: &mut PgConnection, lease: LeaseId) -> Result<Option<Lease
             .await?;
     Ok(row.map(|(worker, state, expires_at)| LeaseRow {
         worker_id: WorkerId(worker),
+        worker_team: None,
         state,
         expires_at,
     }))
+}
+
+/// A team's row with its limits, and its usage, read in `conn`; `lock`
+/// takes the team row's lock (inside the caller's transaction), which
+/// serialises the submissions of one team.
+async fn team_record_in(conn: &mut PgConnection, team: TeamId, lock: bool) -> Result<TeamRecord> {
+    type Row = (
+        String,
+        i64,
+        bool,
+        i64,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+    );
+    let sql = format!(
+        "SELECT name, created_at, fleet, weight, max_active_jobs, max_queued_evaluations, \
+         max_stored_evaluations, max_job_cost FROM teams WHERE id = $1{}",
+        if lock { " FOR UPDATE" } else { "" }
+    );
+    let row: Option<Row> = sqlx::query_as(&sql)
+        .bind(team.0)
+        .fetch_optional(&mut *conn)
+        .await?;
+    let (name, created_at, fleet, weight, active, queued, stored, cost) =
+        row.ok_or(StoreError::NotFound { what: "team" })?;
+    let usage: (i64, i64, i64) = sqlx::query_as(
+        "SELECT \
+         coalesce(sum(CASE WHEN status IN ('queued', 'running', 'paused') THEN 1 ELSE 0 END), 0)::bigint, \
+         coalesce(sum(CASE WHEN status IN ('queued', 'running', 'paused') \
+                            AND budget_evaluations > evaluations \
+                           THEN budget_evaluations - evaluations ELSE 0 END), 0)::bigint, \
+         coalesce(sum(GREATEST(budget_evaluations, evaluations)), 0)::bigint \
+         FROM jobs WHERE team_id = $1",
+    )
+    .bind(team.0)
+    .fetch_one(&mut *conn)
+    .await?;
+    Ok(TeamRecord {
+        id: team,
+        name,
+        created_at,
+        fleet,
+        limits: validate::limits_of((weight, active, queued, stored, cost))?,
+        usage: validate::usage_of(usage)?,
+    })
 }

@@ -16,7 +16,7 @@ use crate::error::map_constraint;
 use crate::hash::{cache_key, hex, new_secret, secret_hash};
 use crate::types::*;
 use crate::validate::{self, collect_results, parse_json, stored_u64, summary_of, LeaseRow};
-use crate::{migrate, Result, StoreError, StoreOptions};
+use crate::{fair, migrate, Result, StoreError, StoreOptions};
 
 #[derive(Clone, Debug)]
 pub(crate) struct SqliteStore {
@@ -155,6 +155,9 @@ impl JobRow {
     }
 }
 
+const WORKER_COLUMNS: &str =
+    "id, name, problems, threads, registered_at, last_seen_at, evaluations, team_id, credential";
+
 struct WorkerRow {
     id: String,
     name: String,
@@ -163,11 +166,15 @@ struct WorkerRow {
     registered_at: i64,
     last_seen_at: i64,
     evaluations: i64,
+    team_id: Option<String>,
+    credential: Option<String>,
 }
 
 impl<'r> FromRow<'r, SqliteRow> for WorkerRow {
     fn from_row(row: &'r SqliteRow) -> sqlx::Result<Self> {
         Ok(WorkerRow {
+            team_id: row.try_get("team_id")?,
+            credential: row.try_get("credential")?,
             id: row.try_get("id")?,
             name: row.try_get("name")?,
             problems: row.try_get("problems")?,
@@ -310,26 +317,26 @@ impl SqliteStore {
     pub(crate) async fn create_token(
         &self,
         team: TeamId,
-        role: Role,
-        label: &str,
+        spec: &TokenSpec,
         now: i64,
     ) -> Result<NewToken> {
-        validate::label(label)?;
+        validate::token_spec(spec, now)?;
         let token = NewToken {
             id: TokenId::new_random(),
             secret: new_secret(),
         };
         let mut tx = self.begin().await?;
         sqlx::query(
-            "INSERT INTO tokens (id, team_id, role, secret_sha256, label, created_at) \
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            "INSERT INTO tokens (id, team_id, role, secret_sha256, label, created_at, expires_at) \
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
         )
         .bind(token.id.to_string())
         .bind(team.to_string())
-        .bind(role.as_str())
+        .bind(spec.role.as_str())
         .bind(secret_hash(&token.secret))
-        .bind(label)
+        .bind(&spec.label)
         .bind(now)
+        .bind(spec.expires_at)
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -345,63 +352,155 @@ impl SqliteStore {
         Ok(token)
     }
 
-    pub(crate) async fn authenticate(&self, secret: &str) -> Result<Option<TokenInfo>> {
-        let row: Option<(String, String, String)> = sqlx::query_as(
-            "SELECT id, team_id, role FROM tokens WHERE secret_sha256 = ?1 AND revoked = 0",
+    pub(crate) async fn authenticate(&self, secret: &str, now: i64) -> Result<Option<TokenInfo>> {
+        let row: Option<(String, String, String, Option<i64>)> = sqlx::query_as(
+            "SELECT id, team_id, role, expires_at FROM tokens \
+             WHERE secret_sha256 = ?1 AND revoked = 0 AND (expires_at IS NULL OR expires_at > ?2)",
         )
         .bind(secret_hash(secret))
+        .bind(now)
         .fetch_optional(&self.reader)
         .await?;
-        row.map(|(token, team, role)| {
+        row.map(|(token, team, role, expires_at)| {
             Ok(TokenInfo {
                 token_id: id("tokens.id", &token)?,
                 team_id: id("tokens.team_id", &team)?,
                 role: validate::parse_role(&role)?,
+                expires_at,
             })
         })
         .transpose()
     }
 
-    pub(crate) async fn revoke_token(&self, team: TeamId, token: TokenId, now: i64) -> Result<()> {
+    pub(crate) async fn touch_token(&self, token: TokenId, now: i64) -> Result<()> {
         let mut tx = self.begin().await?;
-        let done = sqlx::query(
-            "UPDATE tokens SET revoked = 1, revoked_at = coalesce(revoked_at, ?1) \
-             WHERE id = ?2 AND team_id = ?3",
+        sqlx::query(
+            "UPDATE tokens SET last_used_at = ?1 WHERE id = ?2 \
+             AND (last_used_at IS NULL OR last_used_at <= ?1 - ?3)",
         )
         .bind(now)
         .bind(token.to_string())
-        .bind(team.to_string())
+        .bind(crate::TOKEN_USE_RESOLUTION_MS)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    pub(crate) async fn revoke_token(
+        &self,
+        team: Option<TeamId>,
+        token: TokenId,
+        now: i64,
+    ) -> Result<TokenRecord> {
+        let mut tx = self.begin().await?;
+        let done = sqlx::query(
+            "UPDATE tokens SET revoked = 1, revoked_at = coalesce(revoked_at, ?1) \
+             WHERE id = ?2 AND (?3 IS NULL OR team_id = ?3)",
+        )
+        .bind(now)
+        .bind(token.to_string())
+        .bind(team.map(|t| t.to_string()))
         .execute(&mut *tx)
         .await?;
         if done.rows_affected() == 0 {
             return Err(StoreError::NotFound { what: "token" });
         }
         tx.commit().await?;
-        Ok(())
+        self.list_tokens(team)
+            .await?
+            .into_iter()
+            .find(|t| t.id == token)
+            .ok_or(StoreError::NotFound { what: "token" })
     }
 
-    pub(crate) async fn list_tokens(&self, team: TeamId) -> Result<Vec<TokenRecord>> {
-        type Row = (String, String, String, i64, bool, Option<i64>);
+    pub(crate) async fn list_tokens(&self, team: Option<TeamId>) -> Result<Vec<TokenRecord>> {
+        type Row = (
+            String,
+            String,
+            String,
+            String,
+            i64,
+            bool,
+            Option<i64>,
+            Option<i64>,
+            Option<i64>,
+        );
         let rows: Vec<Row> = sqlx::query_as(
-            "SELECT id, role, label, created_at, revoked, revoked_at FROM tokens \
-             WHERE team_id = ?1 ORDER BY created_at, id",
+            "SELECT id, team_id, role, label, created_at, revoked, revoked_at, expires_at, \
+             last_used_at FROM tokens WHERE ?1 IS NULL OR team_id = ?1 ORDER BY created_at, id",
         )
-        .bind(team.to_string())
+        .bind(team.map(|t| t.to_string()))
         .fetch_all(&self.reader)
         .await?;
         rows.into_iter()
-            .map(|(token, role, label, created_at, revoked, revoked_at)| {
-                Ok(TokenRecord {
-                    id: id("tokens.id", &token)?,
-                    team_id: team,
-                    role: validate::parse_role(&role)?,
-                    label,
-                    created_at,
-                    revoked,
-                    revoked_at,
-                })
-            })
+            .map(
+                |(token, team, role, label, created_at, revoked, revoked_at, expires_at, used)| {
+                    Ok(TokenRecord {
+                        id: id("tokens.id", &token)?,
+                        team_id: id("tokens.team_id", &team)?,
+                        role: validate::parse_role(&role)?,
+                        label,
+                        created_at,
+                        revoked,
+                        revoked_at,
+                        expires_at,
+                        last_used_at: used,
+                    })
+                },
+            )
             .collect()
+    }
+
+    // ---- team limits ----------------------------------------------------------
+
+    pub(crate) async fn team_record(&self, team: TeamId) -> Result<TeamRecord> {
+        let mut conn = self.reader.acquire().await?;
+        team_record_in(&mut conn, team).await
+    }
+
+    pub(crate) async fn set_team_limits(
+        &self,
+        team: TeamId,
+        update: &LimitsUpdate,
+    ) -> Result<TeamRecord> {
+        let mut tx = self.begin().await?;
+        let done = sqlx::query(
+            "UPDATE teams SET weight = coalesce(?1, weight), \
+             max_active_jobs = coalesce(?2, max_active_jobs), \
+             max_queued_evaluations = coalesce(?3, max_queued_evaluations), \
+             max_stored_evaluations = coalesce(?4, max_stored_evaluations), \
+             max_job_cost = coalesce(?5, max_job_cost) WHERE id = ?6",
+        )
+        .bind(update.weight.map(i64::from))
+        .bind(update.max_active_jobs.map(validate::limit_value))
+        .bind(update.max_queued_evaluations.map(validate::limit_value))
+        .bind(update.max_stored_evaluations.map(validate::limit_value))
+        .bind(update.max_job_cost.map(validate::limit_value))
+        .bind(team.to_string())
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound { what: "team" });
+        }
+        let record = team_record_in(&mut tx, team).await?;
+        tx.commit().await?;
+        Ok(record)
+    }
+
+    pub(crate) async fn set_fleet_team(&self, team: TeamId) -> Result<()> {
+        let mut tx = self.begin().await?;
+        let done = sqlx::query(
+            "UPDATE teams SET fleet = (id = ?1) WHERE EXISTS (SELECT 1 FROM teams WHERE id = ?1)",
+        )
+        .bind(team.to_string())
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound { what: "team" });
+        }
+        tx.commit().await?;
+        Ok(())
     }
 
     // ---- jobs ---------------------------------------------------------------
@@ -424,10 +523,16 @@ impl SqliteStore {
         let rows = validate::candidates(candidates, &encoded.problem_hash)?;
         let job_id = JobId::new_random();
         let mut tx = self.begin().await?;
+        // The limits are read and checked under the write lock: two
+        // submissions of one team cannot both take the last slot.
+        let team_now = team_record_in(&mut tx, team).await?;
+        team_now
+            .limits
+            .admit(&team_now.usage, job.budget_evaluations, job.estimated_cost)?;
         sqlx::query(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
-             seed, budget, status, generation, created_at, updated_at) \
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?11, 0, ?10, ?10)",
+             seed, budget, status, generation, created_at, updated_at, budget_evaluations) \
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?11, 0, ?10, ?10, ?12)",
         )
         .bind(job_id.to_string())
         .bind(team.to_string())
@@ -440,6 +545,7 @@ impl SqliteStore {
         .bind(&encoded.budget)
         .bind(now)
         .bind(status.as_str())
+        .bind(encoded.budget_evaluations)
         .execute(&mut *tx)
         .await
         .map_err(|e| {
@@ -554,6 +660,50 @@ impl SqliteStore {
         .await?;
         tx.commit().await?;
         Ok(current)
+    }
+
+    pub(crate) async fn delete_job(&self, team: TeamId, job: JobId) -> Result<()> {
+        let status: Option<String> =
+            sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?1 AND team_id = ?2")
+                .bind(job.to_string())
+                .bind(team.to_string())
+                .fetch_optional(&self.reader)
+                .await?;
+        let status = validate::parse_status(&status.ok_or(StoreError::NotFound { what: "job" })?)?;
+        validate::deletable(job, status)?;
+        // The candidates go in slices, each its own transaction: a job of
+        // millions of evaluations does not hold the one writer for long.
+        loop {
+            let mut tx = self.begin().await?;
+            let n = sqlx::query(
+                "DELETE FROM candidates WHERE rowid IN \
+                 (SELECT rowid FROM candidates WHERE job_id = ?1 LIMIT ?2)",
+            )
+            .bind(job.to_string())
+            .bind(validate::DELETE_SLICE)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            tx.commit().await?;
+            if n == 0 {
+                break;
+            }
+        }
+        let mut tx = self.begin().await?;
+        let status: Option<String> =
+            sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?1 AND team_id = ?2")
+                .bind(job.to_string())
+                .bind(team.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+        let status = validate::parse_status(&status.ok_or(StoreError::NotFound { what: "job" })?)?;
+        validate::deletable(job, status)?;
+        sqlx::query("DELETE FROM jobs WHERE id = ?1")
+            .bind(job.to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
     }
 
     // ---- candidates and generations ----------------------------------------
@@ -909,64 +1059,109 @@ impl SqliteStore {
         type Pick = (usize, i64, String);
         let mut jobs: Vec<(String, i64, String, String)> = Vec::new();
         let mut shares: Vec<(usize, Vec<Pick>)> = Vec::new();
+        // Candidates this call has picked so far, by job: leased by the
+        // end of it, so in flight for the fair share and not to be picked
+        // again by a later group.
+        let mut taken: HashMap<String, BTreeSet<i64>> = HashMap::new();
         for group in validate::group_asks(asks, &known) {
             let first = &asks[group[0].0];
-            let need: i64 = group
+            let need: u64 = group
                 .iter()
-                .map(|&(_, n)| i64::try_from(n).unwrap_or(i64::MAX))
-                .fold(0i64, i64::saturating_add);
+                .map(|&(_, n)| n as u64)
+                .fold(0u64, u64::saturating_add);
             let problems = serde_json::to_string(&first.problems).unwrap_or_else(|_| "[]".into());
-            // Job by job, oldest first, so that each pick walks `candidates_open`
-            // in candidate order: no sort, however many candidates are pending.
-            let group_jobs: Vec<(String, i64, String, String)> = sqlx::query_as(
-                "SELECT id, generation, problem, problem_spec FROM jobs \
-                 WHERE status = 'running' AND problem IN (SELECT value FROM json_each(?1)) \
-                   AND (?2 IS NULL OR team_id = ?2) \
-                 ORDER BY created_at, id",
+            // The running jobs that can serve this group, least recently
+            // served first (the fair share's tie-break, see `fair.rs`).
+            type Eligible = (String, i64, String, String, String, i64);
+            let group_jobs: Vec<Eligible> = sqlx::query_as(
+                "SELECT j.id, j.generation, j.problem, j.problem_spec, j.team_id, t.weight \
+                 FROM jobs j JOIN teams t ON t.id = j.team_id \
+                 WHERE j.status = 'running' AND j.problem IN (SELECT value FROM json_each(?1)) \
+                   AND (?2 IS NULL OR j.team_id = ?2) \
+                 ORDER BY j.updated_at, j.created_at, j.id",
             )
             .bind(&problems)
             .bind(first.team.map(|t| t.to_string()))
             .fetch_all(&mut *tx)
             .await?;
-            let mut picks: Vec<Pick> = Vec::new();
-            for (job, generation, problem, spec) in group_jobs {
-                let total = i64::try_from(picks.len()).unwrap_or(i64::MAX);
-                if total >= need {
-                    break;
+            if group_jobs.is_empty() {
+                continue;
+            }
+            let mut contenders = Vec::with_capacity(group_jobs.len());
+            for (job, generation, _, _, team, weight) in &group_jobs {
+                // What is in flight matters only when there is a choice.
+                let leased: i64 = if group_jobs.len() > 1 {
+                    sqlx::query_scalar(
+                        "SELECT count(*) FROM candidates INDEXED BY candidates_open \
+                         WHERE job_id = ?1 AND generation = ?2 \
+                           AND status = 'leased' AND status <> 'done'",
+                    )
+                    .bind(job)
+                    .bind(generation)
+                    .fetch_one(&mut *tx)
+                    .await?
+                } else {
+                    0
+                };
+                contenders.push(fair::Contender {
+                    team: id("jobs.team_id", team)?,
+                    weight: u64::try_from(*weight).unwrap_or(1).max(1),
+                    in_flight: stored_u64(leased)? + taken.get(job).map_or(0, |t| t.len() as u64),
+                    open: true,
+                });
+            }
+            // Walks `candidates_open` of one job in candidate order: no sort,
+            // however many candidates are pending.
+            let mut picked: Vec<(usize, (i64, String))> = Vec::new();
+            let mut picker = fair::Picker::new(contenders, need);
+            while let Some(round) = picker.round() {
+                for (k, n) in round {
+                    let (job, generation, ..) = &group_jobs[k];
+                    let skip = taken.get(job.as_str()).map_or(0, BTreeSet::len);
+                    let rows: Vec<(i64, String)> = sqlx::query_as(
+                        "SELECT candidate_id, x FROM candidates INDEXED BY candidates_open \
+                             WHERE job_id = ?1 AND generation = ?2 \
+                               AND status = 'pending' AND status <> 'done' \
+                             ORDER BY candidate_id LIMIT ?3",
+                    )
+                    .bind(job)
+                    .bind(generation)
+                    .bind(
+                        i64::try_from(n)
+                            .unwrap_or(i64::MAX)
+                            .saturating_add(skip as i64),
+                    )
+                    .fetch_all(&mut *tx)
+                    .await?;
+                    let seen = taken.entry(job.clone()).or_default();
+                    let fresh: Vec<(i64, String)> = rows
+                        .into_iter()
+                        .filter(|(c, _)| !seen.contains(c))
+                        .take(usize::try_from(n).unwrap_or(usize::MAX))
+                        .collect();
+                    seen.extend(fresh.iter().map(|(c, _)| *c));
+                    picker.got(k, n, fresh.len() as u64);
+                    picked.extend(fresh.into_iter().map(|p| (k, p)));
                 }
-                // Candidates another group of this call took are leased by now.
-                let taken: BTreeSet<i64> = shares
-                    .iter()
-                    .flat_map(|(_, s)| s.iter())
-                    .filter(|(j, ..)| jobs[*j].0 == job)
-                    .map(|(_, c, _)| *c)
-                    .collect();
-                let rows: Vec<(i64, String)> = sqlx::query_as(
-                    "SELECT candidate_id, x FROM candidates INDEXED BY candidates_open \
-                     WHERE job_id = ?1 AND generation = ?2 \
-                       AND status = 'pending' AND status <> 'done' \
-                     ORDER BY candidate_id LIMIT ?3",
-                )
-                .bind(&job)
-                .bind(generation)
-                .bind((need - total).saturating_add(i64::try_from(taken.len()).unwrap_or(0)))
-                .fetch_all(&mut *tx)
-                .await?;
-                let index = match jobs.iter().position(|j| j.0 == job) {
+            }
+            let mut picks: Vec<(usize, Pick)> = Vec::with_capacity(picked.len());
+            for (k, (candidate, x)) in picked {
+                let (job, generation, problem, spec, ..) = &group_jobs[k];
+                let index = match jobs.iter().position(|j| &j.0 == job) {
                     Some(i) => i,
                     None => {
-                        jobs.push((job, generation, problem, spec));
+                        jobs.push((job.clone(), *generation, problem.clone(), spec.clone()));
                         jobs.len() - 1
                     }
                 };
-                picks.extend(
-                    rows.into_iter()
-                        .filter(|(c, _)| !taken.contains(c))
-                        .take(usize::try_from(need - total).unwrap_or(usize::MAX))
-                        .map(|(c, x)| (index, c, x)),
-                );
+                picks.push((k, (index, candidate, x)));
             }
-            shares.extend(validate::share_out(&group, picks));
+            // Job by job (in the fair share's order), each in candidate order.
+            picks.sort_by_key(|(k, p)| (*k, p.1));
+            shares.extend(validate::share_out(
+                &group,
+                picks.into_iter().map(|(_, p)| p).collect(),
+            ));
         }
         let mut answers = validate::initial_lease_answers(&known);
         if shares.is_empty() {
@@ -1176,14 +1371,19 @@ impl SqliteStore {
 
     pub(crate) async fn cached_result(
         &self,
+        team: TeamId,
         problem_hash: &str,
         x_hash: &str,
     ) -> Result<Option<Value>> {
-        let row: Option<String> =
-            sqlx::query_scalar("SELECT result FROM eval_cache WHERE cache_key = ?1")
-                .bind(cache_key(problem_hash, x_hash).to_vec())
-                .fetch_optional(&self.reader)
-                .await?;
+        let row: Option<String> = sqlx::query_scalar(
+            "SELECT result FROM eval_cache WHERE cache_key = ?1 \
+             AND (team_id = ?2 OR team_id IN (SELECT id FROM teams WHERE fleet = 1)) \
+             ORDER BY team_id = ?2 DESC LIMIT 1",
+        )
+        .bind(cache_key(problem_hash, x_hash).to_vec())
+        .bind(team.to_string())
+        .fetch_optional(&self.reader)
+        .await?;
         row.map(|r| parse_json("result", &r)).transpose()
     }
 
@@ -1194,22 +1394,34 @@ impl SqliteStore {
         name: &str,
         problems: &[String],
         threads: u32,
+        owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
         let problems = validate::worker(name, problems)?;
         let worker = WorkerId::new_random();
         let mut tx = self.begin().await?;
         sqlx::query(
-            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at) \
-             VALUES (?1, ?2, ?3, ?4, ?5, ?5)",
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
+             team_id, credential) VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6, ?7)",
         )
         .bind(worker.to_string())
         .bind(name)
         .bind(problems)
         .bind(i64::from(threads))
         .bind(now)
+        .bind(owner.team.to_string())
+        .bind(&owner.credential)
         .execute(&mut *tx)
-        .await?;
+        .await
+        .map_err(|e| {
+            map_constraint(
+                e,
+                || StoreError::Conflict {
+                    what: "worker id collision".into(),
+                },
+                || StoreError::NotFound { what: "team" },
+            )
+        })?;
         tx.commit().await?;
         Ok(worker)
     }
@@ -1230,17 +1442,39 @@ impl SqliteStore {
         Ok(())
     }
 
+    pub(crate) async fn worker(
+        &self,
+        worker: WorkerId,
+        now: i64,
+        window: i64,
+    ) -> Result<Option<WorkerInfo>> {
+        let sql = format!("SELECT {WORKER_COLUMNS} FROM workers WHERE id = ?1");
+        let rows: Vec<WorkerRow> = sqlx::query_as(&sql)
+            .bind(worker.to_string())
+            .fetch_all(&self.reader)
+            .await?;
+        Ok(Self::worker_infos(rows, now, window)?.pop())
+    }
+
     pub(crate) async fn list_workers(&self, now: i64, window: i64) -> Result<Vec<WorkerInfo>> {
-        let rows: Vec<WorkerRow> = sqlx::query_as(
-            "SELECT id, name, problems, threads, registered_at, last_seen_at, evaluations \
-             FROM workers ORDER BY last_seen_at DESC, id",
-        )
-        .fetch_all(&self.reader)
-        .await?;
+        let sql = format!("SELECT {WORKER_COLUMNS} FROM workers ORDER BY last_seen_at DESC, id");
+        let rows: Vec<WorkerRow> = sqlx::query_as(&sql).fetch_all(&self.reader).await?;
+        Self::worker_infos(rows, now, window)
+    }
+
+    fn worker_infos(rows: Vec<WorkerRow>, now: i64, window: i64) -> Result<Vec<WorkerInfo>> {
         rows.into_iter()
             .map(|w| {
+                let owner = match (w.team_id, w.credential) {
+                    (Some(team), Some(credential)) => Some(WorkerOwner {
+                        team: id("workers.team_id", &team)?,
+                        credential,
+                    }),
+                    _ => None,
+                };
                 Ok(WorkerInfo {
                     id: id("workers.id", &w.id)?,
+                    owner,
                     name: w.name,
                     problems: serde_json::from_str(&w.problems).map_err(|e| {
                         StoreError::Corrupt(format!("workers.problems is not a list: {e}"))
@@ -1307,19 +1541,21 @@ async fn report_batch_in(
     }
     // The leases.
     let lease_ids: Vec<String> = reports.iter().map(|r| r.0.to_string()).collect();
-    let rows: Vec<(String, String, String, i64)> = sqlx::query_as(
-        "SELECT id, worker_id, state, expires_at FROM leases \
-         WHERE id IN (SELECT value FROM json_each(?1))",
+    let rows: Vec<(String, String, Option<String>, String, i64)> = sqlx::query_as(
+        "SELECT l.id, l.worker_id, w.team_id, l.state, l.expires_at \
+         FROM leases l JOIN workers w ON w.id = l.worker_id \
+         WHERE l.id IN (SELECT value FROM json_each(?1))",
     )
     .bind(serde_json::to_string(&lease_ids).unwrap_or_else(|_| "[]".into()))
     .fetch_all(&mut **tx)
     .await?;
     let mut leases: HashMap<LeaseId, validate::LeaseRow> = HashMap::with_capacity(rows.len());
-    for (lease, worker, state, expires_at) in rows {
+    for (lease, worker, team, state, expires_at) in rows {
         leases.insert(
             id("leases.id", &lease)?,
             validate::LeaseRow {
                 worker_id: id("leases.worker_id", &worker)?,
+                worker_team: team.map(|t| id("workers.team_id", &t)).transpose()?,
                 state,
                 expires_at,
             },
@@ -1355,7 +1591,7 @@ async fn report_batch_in(
         return Ok(answers);
     }
     // The writes of every accepted report, one statement per table.
-    let writes = validate::batch_writes(reports, &accepted, &candidates)?;
+    let writes = validate::batch_writes(reports, &accepted, &leases, &candidates)?;
     let done: Vec<(String, i64, &str, String)> = writes
         .done
         .iter()
@@ -1363,10 +1599,10 @@ async fn report_batch_in(
             (job.to_string(), *candidate, *result, lease.to_string())
         })
         .collect();
-    let cache_rows: Vec<(String, &str)> = writes
+    let cache_rows: Vec<(String, String, &str)> = writes
         .cache
         .iter()
-        .map(|(key, result)| (hex(key), *result))
+        .map(|(key, team, result)| (hex(key), team.to_string(), *result))
         .collect();
     let per_worker: Vec<(String, i64)> = writes
         .per_worker
@@ -1404,8 +1640,8 @@ async fn report_batch_in(
         .await?;
     }
     sqlx::query(
-        "INSERT INTO eval_cache (cache_key, result, created_at) \
-         SELECT unhex(value ->> 0), value ->> 1, ?2 FROM json_each(?1) \
+        "INSERT INTO eval_cache (cache_key, team_id, result, created_at) \
+         SELECT unhex(value ->> 0), value ->> 1, value ->> 2, ?2 FROM json_each(?1) \
          WHERE true ON CONFLICT DO NOTHING",
     )
     .bind(serde_json::to_string(&cache_rows).unwrap_or_else(|_| "[]".into()))
@@ -1519,11 +1755,16 @@ async fn write_generation(
 ) -> Result<(i64, Vec<Option<Lease>>)> {
     // The cache's answers for these decision vectors.
     let keys: Vec<String> = rows.iter().map(|c| hex(&c.cache_key)).collect();
+    // Only what the job's own team or the fleet produced (the job's own
+    // team's rows last: they win, see `cached_results`).
     let hits: Vec<(Vec<u8>, String)> = sqlx::query_as(
         "SELECT cache_key, result FROM eval_cache \
-         WHERE cache_key IN (SELECT unhex(value) FROM json_each(?1))",
+         WHERE cache_key IN (SELECT unhex(value) FROM json_each(?1)) \
+           AND (team_id = ?2 OR team_id IN (SELECT id FROM teams WHERE fleet = 1)) \
+         ORDER BY team_id = ?2",
     )
     .bind(serde_json::to_string(&keys).unwrap_or_else(|_| "[]".into()))
+    .bind(head.team.to_string())
     .fetch_all(&mut **tx)
     .await?;
     let cached = validate::cached_results(rows, hits);
@@ -1619,6 +1860,7 @@ async fn lease_row(tx: &mut Tx, lease: LeaseId) -> Result<Option<LeaseRow>> {
     row.map(|(worker, state, expires_at)| {
         Ok(LeaseRow {
             worker_id: id("leases.worker_id", &worker)?,
+            worker_team: None,
             state,
             expires_at,
         })
@@ -1640,4 +1882,48 @@ async fn job_of_team(
     found
         .map(|_| ())
         .ok_or(StoreError::NotFound { what: "job" })
+}
+
+/// A team's row with its limits, and its usage, read in `conn` (inside the
+/// caller's transaction when it has one).
+async fn team_record_in(conn: &mut sqlx::SqliteConnection, team: TeamId) -> Result<TeamRecord> {
+    type Row = (
+        String,
+        i64,
+        bool,
+        i64,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+    );
+    let row: Option<Row> = sqlx::query_as(
+        "SELECT name, created_at, fleet, weight, max_active_jobs, max_queued_evaluations, \
+         max_stored_evaluations, max_job_cost FROM teams WHERE id = ?1",
+    )
+    .bind(team.to_string())
+    .fetch_optional(&mut *conn)
+    .await?;
+    let (name, created_at, fleet, weight, active, queued, stored, cost) =
+        row.ok_or(StoreError::NotFound { what: "team" })?;
+    let usage: (i64, i64, i64) = sqlx::query_as(
+        "SELECT \
+         coalesce(sum(CASE WHEN status IN ('queued', 'running', 'paused') THEN 1 ELSE 0 END), 0), \
+         coalesce(sum(CASE WHEN status IN ('queued', 'running', 'paused') \
+                            AND budget_evaluations > evaluations \
+                           THEN budget_evaluations - evaluations ELSE 0 END), 0), \
+         coalesce(sum(max(budget_evaluations, evaluations)), 0) \
+         FROM jobs WHERE team_id = ?1",
+    )
+    .bind(team.to_string())
+    .fetch_one(&mut *conn)
+    .await?;
+    Ok(TeamRecord {
+        id: team,
+        name,
+        created_at,
+        fleet,
+        limits: validate::limits_of((weight, active, queued, stored, cost))?,
+        usage: validate::usage_of(usage)?,
+    })
 }

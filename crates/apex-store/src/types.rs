@@ -218,6 +218,8 @@ pub struct TokenInfo {
     pub token_id: TokenId,
     pub team_id: TeamId,
     pub role: Role,
+    /// When it stops authenticating (ms since the epoch); `None`: never.
+    pub expires_at: Option<i64>,
 }
 
 /// A stored token, without its secret (which the store does not have).
@@ -230,6 +232,182 @@ pub struct TokenRecord {
     pub created_at: i64,
     pub revoked: bool,
     pub revoked_at: Option<i64>,
+    /// When it stops authenticating; `None`: never.
+    pub expires_at: Option<i64>,
+    /// Its last use, to the minute ([`crate::Store::touch_token`]); `None`: never used.
+    pub last_used_at: Option<i64>,
+}
+
+/// What a new token is: role, label for people, optional expiry.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TokenSpec {
+    pub role: Role,
+    pub label: String,
+    /// ms since the epoch; must lie after the creation time.
+    pub expires_at: Option<i64>,
+}
+
+/// The fair-share weight and the limits of one team, as they apply (a
+/// limit the admin never set is [`TeamLimits::DEFAULT`]'s).
+///
+/// Why each exists (docs/security.md has the table): without them one team
+/// could fill the database and the fleet (20 jobs of population 10 000 × 999
+/// generations were once accepted in 8 s).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamLimits {
+    /// Share of the fleet against other teams with work (1..=1000).
+    pub weight: u32,
+    /// Jobs not finished (queued, running or paused) at once.
+    pub max_active_jobs: u64,
+    /// Evaluations still to do, summed over the team's unfinished jobs.
+    pub max_queued_evaluations: u64,
+    /// Evaluations the team's jobs store or will store (every job's budget,
+    /// finished ones included, until the job is deleted).
+    pub max_stored_evaluations: u64,
+    /// Estimated cost of one job: evaluations × cost of one evaluation, in
+    /// integrator steps (`apex_problems::evaluation_cost`).
+    pub max_job_cost: u64,
+}
+
+impl TeamLimits {
+    /// The defaults: room for several paper-sized jobs (10 100 evaluations of
+    /// at most 1 500 steps each) at once, not for a fleet-filling flood.
+    pub const DEFAULT: TeamLimits = TeamLimits {
+        weight: 1,
+        max_active_jobs: 8,
+        max_queued_evaluations: 1_000_000,
+        max_stored_evaluations: 5_000_000,
+        max_job_cost: 200_000_000,
+    };
+
+    /// Whether a new job of `budget_evaluations` and `estimated_cost` fits
+    /// these limits at `usage`; the first limit it breaks otherwise. The
+    /// store checks it in the transaction that writes the job; a coordinator
+    /// may check it first, before it spends anything on the job.
+    pub fn admit(
+        &self,
+        usage: &TeamUsage,
+        budget_evaluations: u64,
+        estimated_cost: u64,
+    ) -> Result<(), StoreError> {
+        let over = |limit: Limit, current: u64, requested: u64| {
+            let maximum = self.of(limit);
+            if current.saturating_add(requested) > maximum {
+                Err(StoreError::LimitExceeded {
+                    limit,
+                    current,
+                    requested,
+                    maximum,
+                })
+            } else {
+                Ok(())
+            }
+        };
+        over(Limit::JobCost, 0, estimated_cost)?;
+        over(Limit::ActiveJobs, usage.active_jobs, 1)?;
+        over(
+            Limit::QueuedEvaluations,
+            usage.queued_evaluations,
+            budget_evaluations,
+        )?;
+        over(
+            Limit::StoredEvaluations,
+            usage.stored_evaluations,
+            budget_evaluations,
+        )
+    }
+
+    /// The value of one limit.
+    pub fn of(&self, limit: Limit) -> u64 {
+        match limit {
+            Limit::ActiveJobs => self.max_active_jobs,
+            Limit::QueuedEvaluations => self.max_queued_evaluations,
+            Limit::StoredEvaluations => self.max_stored_evaluations,
+            Limit::JobCost => self.max_job_cost,
+        }
+    }
+}
+
+/// A change of a team's weight and limits: `None` keeps a value as it is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LimitsUpdate {
+    pub weight: Option<u32>,
+    pub max_active_jobs: Option<u64>,
+    pub max_queued_evaluations: Option<u64>,
+    pub max_stored_evaluations: Option<u64>,
+    pub max_job_cost: Option<u64>,
+}
+
+/// What a team uses now, against its [`TeamLimits`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamUsage {
+    pub active_jobs: u64,
+    pub queued_evaluations: u64,
+    pub stored_evaluations: u64,
+}
+
+/// One of a team's limits, by the name the API and `apex team set-limits` use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Limit {
+    ActiveJobs,
+    QueuedEvaluations,
+    StoredEvaluations,
+    JobCost,
+}
+
+impl Limit {
+    pub const ALL: &'static [Limit] = &[
+        Limit::ActiveJobs,
+        Limit::QueuedEvaluations,
+        Limit::StoredEvaluations,
+        Limit::JobCost,
+    ];
+
+    /// The field name (`max_active_jobs`, …).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Limit::ActiveJobs => "max_active_jobs",
+            Limit::QueuedEvaluations => "max_queued_evaluations",
+            Limit::StoredEvaluations => "max_stored_evaluations",
+            Limit::JobCost => "max_job_cost",
+        }
+    }
+
+    /// Whether waiting helps: running jobs finish and drain the queue, but
+    /// stored evaluations stay until a job is deleted and a job's cost is
+    /// its own. The API answers 429 for the first kind, 403 for the second.
+    pub fn passes_with_time(self) -> bool {
+        matches!(self, Limit::ActiveJobs | Limit::QueuedEvaluations)
+    }
+}
+
+impl fmt::Display for Limit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A team with its weight, limits and usage.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamRecord {
+    pub id: TeamId,
+    pub name: String,
+    pub created_at: i64,
+    /// Its workers' results serve every team from the cache (the admin team).
+    pub fleet: bool,
+    pub limits: TeamLimits,
+    pub usage: TeamUsage,
+}
+
+/// Who registered a worker: only the same credential may act as it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WorkerOwner {
+    /// The team of the registering token; the cache files the worker's
+    /// results under it.
+    pub team: TeamId,
+    /// `token:<id>` for a stored token, or a name for a credential of the
+    /// coordinator's environment (`env:admin`, `env:worker`).
+    pub credential: String,
 }
 
 /// A freshly created token. `secret` exists only here: show it once.
@@ -255,6 +433,12 @@ pub struct NewJob {
     pub budget: Value,
     /// The optimiser's serialised state after the first `ask` (opaque).
     pub state: String,
+    /// Evaluations the job will have done when it finishes (its budget),
+    /// counted against the team's queued and stored evaluations.
+    pub budget_evaluations: u64,
+    /// Its estimated cost (budget × cost of one evaluation), against the
+    /// team's `max_job_cost`.
+    pub estimated_cost: u64,
 }
 
 /// One candidate to evaluate: the optimiser's id and its decision vector.
@@ -536,6 +720,8 @@ pub struct AdvanceOutcome {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WorkerInfo {
     pub id: WorkerId,
+    /// Who registered it (`None`: registered before workers had owners).
+    pub owner: Option<WorkerOwner>,
     pub name: String,
     pub problems: Vec<String>,
     pub threads: i64,

@@ -38,6 +38,101 @@ pub(crate) fn label(value: &str) -> Result<()> {
     Ok(())
 }
 
+/// A token about to be created: its label, and an expiry after `now`.
+pub(crate) fn token_spec(spec: &TokenSpec, now: i64) -> Result<()> {
+    label(&spec.label)?;
+    if let Some(at) = spec.expires_at {
+        if at <= now {
+            return Err(StoreError::InvalidInput(
+                "a token's expiry must lie in the future".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Who registers a worker.
+pub(crate) fn owner(owner: &WorkerOwner) -> Result<()> {
+    name("worker credential", &owner.credential)
+}
+
+/// Largest fair-share weight.
+pub(crate) const MAX_WEIGHT: u32 = 1000;
+
+/// The range of each limit: at least 1 (0 would lock a team out for good:
+/// ask for it with a weight instead), and no more than the columns hold.
+pub(crate) fn limits_update(update: &LimitsUpdate) -> Result<()> {
+    if let Some(w) = update.weight {
+        if !(1..=MAX_WEIGHT).contains(&w) {
+            return Err(StoreError::InvalidInput(format!(
+                "weight must lie in [1, {MAX_WEIGHT}], got {w}"
+            )));
+        }
+    }
+    let ranges = [
+        (Limit::ActiveJobs, update.max_active_jobs, 100_000u64),
+        (
+            Limit::QueuedEvaluations,
+            update.max_queued_evaluations,
+            1_000_000_000_000,
+        ),
+        (
+            Limit::StoredEvaluations,
+            update.max_stored_evaluations,
+            1_000_000_000_000,
+        ),
+        (Limit::JobCost, update.max_job_cost, 1_000_000_000_000_000),
+    ];
+    for (limit, value, max) in ranges {
+        if let Some(v) = value {
+            if !(1..=max).contains(&v) {
+                return Err(StoreError::InvalidInput(format!(
+                    "{limit} must lie in [1, {max}], got {v}"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A limit as stored (every valid one fits).
+pub(crate) fn limit_value(v: u64) -> i64 {
+    i64::try_from(v).unwrap_or(i64::MAX)
+}
+
+/// A team's limits as they apply: the stored ones, the defaults for the
+/// rest. `row`: weight, then the four limits in [`Limit::ALL`] order.
+pub(crate) fn limits_of(
+    (weight, active, queued, stored, cost): (
+        i64,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+        Option<i64>,
+    ),
+) -> Result<TeamLimits> {
+    let d = TeamLimits::DEFAULT;
+    let value =
+        |v: Option<i64>, default: u64| v.map(stored_u64).transpose().map(|v| v.unwrap_or(default));
+    Ok(TeamLimits {
+        weight: u32::try_from(weight)
+            .map_err(|_| StoreError::Corrupt(format!("team weight {weight}")))?,
+        max_active_jobs: value(active, d.max_active_jobs)?,
+        max_queued_evaluations: value(queued, d.max_queued_evaluations)?,
+        max_stored_evaluations: value(stored, d.max_stored_evaluations)?,
+        max_job_cost: value(cost, d.max_job_cost)?,
+    })
+}
+
+/// A team's usage as read: active jobs, queued and stored evaluations.
+pub(crate) fn usage_of((active, queued, stored): (i64, i64, i64)) -> Result<TeamUsage> {
+    Ok(TeamUsage {
+        active_jobs: stored_u64(active)?,
+        queued_evaluations: stored_u64(queued)?,
+        stored_evaluations: stored_u64(stored)?,
+    })
+}
+
 pub(crate) fn finite(field: &str, value: f64) -> Result<()> {
     if value.is_finite() {
         Ok(())
@@ -125,7 +220,9 @@ pub(crate) fn candidates(
 }
 
 /// The evaluation cache's answer for each new candidate, from the
-/// (cache key, result) rows a lookup found.
+/// (cache key, result) rows a lookup found. A key may have been found
+/// twice (produced by the job's own team and by the fleet): the later row
+/// wins, so the lookups order the job's own team last.
 pub(crate) fn cached_results(
     rows: &[EncodedCandidate],
     hits: Vec<(Vec<u8>, String)>,
@@ -149,16 +246,20 @@ pub(crate) struct EncodedJob {
     pub problem_hash: String,
     pub algorithm: String,
     pub budget: String,
+    pub budget_evaluations: i64,
 }
 
 pub(crate) fn job(job: &NewJob) -> Result<EncodedJob> {
     name("job name", &job.name)?;
     name("problem name", &job.problem)?;
+    let budget_evaluations = i64::try_from(job.budget_evaluations)
+        .map_err(|_| StoreError::InvalidInput("budget_evaluations exceeds i64::MAX".into()))?;
     Ok(EncodedJob {
         problem_spec: to_json(&job.problem_spec),
         problem_hash: json_hash(&job.problem_spec),
         algorithm: to_json(&job.algorithm),
         budget: to_json(&job.budget),
+        budget_evaluations,
     })
 }
 
@@ -246,6 +347,9 @@ pub(crate) fn refusal(
 
 pub(crate) struct LeaseRow {
     pub worker_id: WorkerId,
+    /// The team of the worker holding it (`None`: a worker from before
+    /// workers had owners): its results are cached under this team.
+    pub worker_team: Option<TeamId>,
     pub state: String,
     pub expires_at: i64,
 }
@@ -355,8 +459,9 @@ pub(crate) fn decide_reports(
 pub(crate) struct BatchWrites<'a> {
     /// (job, candidate, result, lease) of every candidate now done.
     pub done: Vec<(JobId, i64, &'a str, LeaseId)>,
-    /// (cache key, result) for the evaluation cache.
-    pub cache: Vec<(&'a [u8], &'a str)>,
+    /// (cache key, producing team, result) for the evaluation cache: the
+    /// team of the worker that reported it (none for an ownerless worker).
+    pub cache: Vec<(&'a [u8], TeamId, &'a str)>,
     /// Per job: results accepted, and the generations they belong to.
     pub per_job: BTreeMap<JobId, (i64, BTreeSet<i64>)>,
     /// Results accepted per worker.
@@ -368,6 +473,7 @@ pub(crate) struct BatchWrites<'a> {
 pub(crate) fn batch_writes<'a>(
     reports: &[BatchReport<'a>],
     accepted: &[usize],
+    leases: &HashMap<LeaseId, LeaseRow>,
     candidates: &'a HashMap<(JobId, i64), SeenCandidate>,
 ) -> Result<BatchWrites<'a>> {
     let mut w = BatchWrites {
@@ -379,13 +485,16 @@ pub(crate) fn batch_writes<'a>(
     };
     for &index in accepted {
         let (lease, worker, items) = reports[index];
+        let producer = leases.get(&lease).and_then(|l| l.worker_team);
         for e in items {
             let Some((_, _, generation, key)) = candidates.get(&(e.job_id, e.candidate_id)) else {
                 return Err(StoreError::Corrupt("reported candidate vanished".into()));
             };
             w.done
                 .push((e.job_id, e.candidate_id, e.result.as_str(), lease));
-            w.cache.push((key.as_slice(), e.result.as_str()));
+            if let Some(team) = producer {
+                w.cache.push((key.as_slice(), team, e.result.as_str()));
+            }
             let job = w.per_job.entry(e.job_id).or_default();
             job.0 += 1;
             job.1.insert(*generation);
@@ -484,6 +593,20 @@ pub(crate) fn advance(advance: &Advance) -> Result<EncodedAdvance<'_>> {
         candidates,
         complete,
     })
+}
+
+/// Candidates deleted per transaction when a job is deleted.
+pub(crate) const DELETE_SLICE: i64 = 10_000;
+
+/// Only a finished job may be deleted.
+pub(crate) fn deletable(job: JobId, status: JobStatus) -> Result<()> {
+    if status.is_terminal() {
+        Ok(())
+    } else {
+        Err(StoreError::Conflict {
+            what: format!("job {job} is {status}: cancel it before deleting it"),
+        })
+    }
 }
 
 /// Checks a status change request; `Ok` means every `from → to` is legal.

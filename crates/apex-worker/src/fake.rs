@@ -195,12 +195,12 @@ fn router(shared: Shared) -> Router {
 
 /// A problem+json answer.
 pub fn problem(status: StatusCode, title: &str, detail: &str) -> Response {
-    let body = ProblemDetails {
-        kind: format!("/problems/{}", title.to_lowercase().replace(' ', "-")),
-        title: title.into(),
-        status: status.as_u16(),
-        detail: detail.into(),
-    };
+    let body = ProblemDetails::new(
+        format!("/problems/{}", title.to_lowercase().replace(' ', "-")),
+        title,
+        status.as_u16(),
+        detail,
+    );
     (
         status,
         [(header::CONTENT_TYPE, "application/problem+json")],

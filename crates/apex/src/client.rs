@@ -1,5 +1,5 @@
-//! Client commands of a running coordinator: `apex token create` and
-//! `apex job submit|list|show|front|cancel`.
+//! Client commands of a running coordinator: `apex token create|list|revoke`,
+//! `apex team list|set-limits` and `apex job submit|list|show|front|cancel|delete`.
 //!
 //! The coordinator's address and the bearer token come from `APEX_URL` and
 //! `APEX_TOKEN` (or `--url`/`--token`). A 4xx problem+json answer is printed as
@@ -13,7 +13,8 @@ use std::time::Duration;
 
 use anyhow::{anyhow, Context};
 use apex_proto::{
-    FrontView, JobStatus, JobSubmission, JobView, ProblemDetails, Role, TokenCreated, TokenRequest,
+    FrontView, JobStatus, JobSubmission, JobView, ProblemDetails, Role, TeamLimitsUpdate, TeamView,
+    TokenCreated, TokenRequest, TokenView,
 };
 use clap::{Args, Subcommand, ValueEnum};
 use serde::de::DeserializeOwned;
@@ -50,6 +51,82 @@ pub enum TokenAction {
         /// Role of the token.
         #[arg(long, value_enum)]
         role: RoleArg,
+        /// A note for people, shown by `apex token list` (e.g. the machine it is for).
+        #[arg(long)]
+        label: Option<String>,
+        /// Lifetime: a number with s, m, h or d (`30d`, `12h`); without: no expiry.
+        #[arg(long, value_parser = parse_lifetime)]
+        expires: Option<u64>,
+    },
+    /// List the team's tokens (every team's for APEX_ADMIN_TOKEN): id, role,
+    /// label, expiry, last use; never the secrets.
+    List {
+        /// Print the JSON answer.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Revoke a token by its id (from `apex token list`): refused from its next request.
+    Revoke { id: String },
+}
+
+/// A lifetime such as `30d`, `12h`, `90m`, `3600s` or `3600` (seconds).
+fn parse_lifetime(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let (number, unit) = match t.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => (&t[..i], c.to_ascii_lowercase()),
+        _ => (t, 's'),
+    };
+    let n: u64 = number
+        .parse()
+        .map_err(|_| format!("`{text}` is not a lifetime such as 30d, 12h, 90m or 3600s"))?;
+    let scale = match unit {
+        's' => 1,
+        'm' => 60,
+        'h' => 3600,
+        'd' => 86_400,
+        _ => return Err(format!("`{text}`: the unit must be s, m, h or d")),
+    };
+    n.checked_mul(scale)
+        .ok_or_else(|| format!("`{text}` is too long a lifetime"))
+}
+
+#[derive(Args)]
+pub struct TeamArgs {
+    #[command(flatten)]
+    pub conn: Connection,
+    #[command(subcommand)]
+    pub action: TeamAction,
+}
+
+#[derive(Subcommand)]
+pub enum TeamAction {
+    /// Every team's fair-share weight, limits and usage (a team admin: its own).
+    List {
+        /// Print the JSON answer.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Set a team's weight and limits (APEX_ADMIN_TOKEN only); the limits not
+    /// given keep their value. See docs/security.md for what each limits.
+    SetLimits {
+        /// Team name.
+        #[arg(long)]
+        team: String,
+        /// Share of the fleet against the other teams with work, 1 to 1000.
+        #[arg(long)]
+        weight: Option<u32>,
+        /// Unfinished (queued, running, paused) jobs at once.
+        #[arg(long)]
+        max_active_jobs: Option<u64>,
+        /// Evaluations still to do over the team's unfinished jobs.
+        #[arg(long)]
+        max_queued_evaluations: Option<u64>,
+        /// Evaluations the team's jobs store or will store.
+        #[arg(long)]
+        max_stored_evaluations: Option<u64>,
+        /// Estimated cost of one job in integrator steps.
+        #[arg(long)]
+        max_job_cost: Option<u64>,
     },
 }
 
@@ -116,27 +193,177 @@ pub enum JobAction {
     },
     /// Cancel a job.
     Cancel { id: String },
+    /// Delete a finished job with its candidates and history (frees the
+    /// team's stored evaluations).
+    Delete { id: String },
 }
 
 pub fn token(args: TokenArgs) -> CliResult {
     let api = Api::new(&args.conn)?;
     match args.action {
-        TokenAction::Create { team, role } => {
+        TokenAction::Create {
+            team,
+            role,
+            label,
+            expires,
+        } => {
             let body = TokenRequest {
                 team,
                 role: role.into(),
+                label,
+                expires_in_s: expires,
             };
             let created: TokenCreated = api.call(Method::Post, "/tokens", Some(&body))?;
+            let until = created
+                .expires_at_ms
+                .map(|at| format!(", expires {}", time_text(at)))
+                .unwrap_or_default();
             println!(
-                "created a {} token for team {} ({})",
+                "created a {} token for team {} ({}), id {}{until}",
                 role_name(created.role),
                 created.team,
-                created.team_id
+                created.team_id,
+                created.id
             );
             println!("{}", created.token);
             Ok(())
         }
+        TokenAction::List { json } => {
+            let tokens: Vec<TokenView> = api.call(Method::Get, "/tokens", None::<&()>)?;
+            if json {
+                print_json(&tokens)?;
+            } else {
+                print!("{}", token_table(&tokens));
+            }
+            Ok(())
+        }
+        TokenAction::Revoke { id } => {
+            let id = parse_uuid("token", &id)?;
+            let token: TokenView =
+                api.call(Method::Delete, &format!("/tokens/{id}"), None::<&()>)?;
+            println!(
+                "revoked the {} token {} of team {}",
+                role_name(token.role),
+                token.id,
+                token.team
+            );
+            Ok(())
+        }
     }
+}
+
+pub fn team(args: TeamArgs) -> CliResult {
+    let api = Api::new(&args.conn)?;
+    match args.action {
+        TeamAction::List { json } => {
+            let teams: Vec<TeamView> = api.call(Method::Get, "/teams", None::<&()>)?;
+            if json {
+                print_json(&teams)?;
+            } else {
+                print!("{}", team_table(&teams));
+            }
+            Ok(())
+        }
+        TeamAction::SetLimits {
+            team,
+            weight,
+            max_active_jobs,
+            max_queued_evaluations,
+            max_stored_evaluations,
+            max_job_cost,
+        } => {
+            let update = TeamLimitsUpdate {
+                weight,
+                max_active_jobs,
+                max_queued_evaluations,
+                max_stored_evaluations,
+                max_job_cost,
+            };
+            if update == TeamLimitsUpdate::default() {
+                return Err(CliError::Input(anyhow!(
+                    "give at least one of --weight, --max-active-jobs, --max-queued-evaluations, \
+                     --max-stored-evaluations, --max-job-cost"
+                )));
+            }
+            let teams: Vec<TeamView> = api.call(Method::Get, "/teams", None::<&()>)?;
+            let found = teams.iter().find(|t| t.name == team).ok_or_else(|| {
+                CliError::Input(anyhow!(
+                    "no team named `{team}` (a team exists once a token was created for it)"
+                ))
+            })?;
+            let after: TeamView = api.call(
+                Method::Patch,
+                &format!("/teams/{}", found.id),
+                Some(&update),
+            )?;
+            print!("{}", team_table(std::slice::from_ref(&after)));
+            Ok(())
+        }
+    }
+}
+
+/// Milliseconds since the epoch as UTC `YYYY-MM-DD HH:MM`.
+fn time_text(ms: i64) -> String {
+    let secs = ms.div_euclid(1000);
+    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02} UTC",
+        rest / 3600,
+        rest % 3600 / 60
+    )
+}
+
+fn token_table(tokens: &[TokenView]) -> String {
+    let mut out = format!(
+        "{:<36}  {:<16}  {:<9}  {:<20}  {:<20}  {:<8}  LABEL\n",
+        "ID", "TEAM", "ROLE", "EXPIRES", "LAST USED", "STATE"
+    );
+    let when = |t: Option<i64>, none: &str| t.map_or_else(|| none.to_owned(), time_text);
+    for t in tokens {
+        let _ = writeln!(
+            out,
+            "{:<36}  {:<16}  {:<9}  {:<20}  {:<20}  {:<8}  {}",
+            t.id,
+            t.team,
+            role_name(t.role),
+            when(t.expires_at_ms, "never"),
+            when(t.last_used_at_ms, "never"),
+            if t.revoked { "revoked" } else { "active" },
+            t.label
+        );
+    }
+    out
+}
+
+fn team_table(teams: &[TeamView]) -> String {
+    let mut out = format!(
+        "{:<20}  {:>6}  {:>11}  {:>21}  {:>21}  {:>13}\n",
+        "TEAM", "WEIGHT", "ACTIVE JOBS", "QUEUED EVALUATIONS", "STORED EVALUATIONS", "MAX JOB COST"
+    );
+    for t in teams {
+        let (l, u) = (&t.limits, &t.usage);
+        let _ = writeln!(
+            out,
+            "{:<20}  {:>6}  {:>11}  {:>21}  {:>21}  {:>13}",
+            t.name,
+            l.weight,
+            format!("{}/{}", u.active_jobs, l.max_active_jobs),
+            format!("{}/{}", u.queued_evaluations, l.max_queued_evaluations),
+            format!("{}/{}", u.stored_evaluations, l.max_stored_evaluations),
+            l.max_job_cost
+        );
+    }
+    out
 }
 
 pub fn job(args: JobArgs) -> CliResult {
@@ -223,6 +450,13 @@ pub fn job(args: JobArgs) -> CliResult {
             println!("job {}: {}", job.id, status_name(job.status));
             Ok(())
         }
+        JobAction::Delete { id } => {
+            let id = parse_id(&id)?;
+            let api = Api::new(&args.conn)?;
+            api.call::<(), ()>(Method::Delete, &format!("/jobs/{id}"), None)?;
+            println!("job {id}: deleted");
+            Ok(())
+        }
     }
 }
 
@@ -233,8 +467,12 @@ fn print_json<T: serde::Serialize>(v: &T) -> CliResult {
 }
 
 fn parse_id(id: &str) -> CliResult<Uuid> {
+    parse_uuid("job", id)
+}
+
+fn parse_uuid(what: &str, id: &str) -> CliResult<Uuid> {
     Uuid::parse_str(id.trim())
-        .map_err(|_| CliError::Input(anyhow!("`{id}` is not a job id (a UUID)")))
+        .map_err(|_| CliError::Input(anyhow!("`{id}` is not a {what} id (a UUID)")))
 }
 
 fn parse_status(s: &str) -> CliResult<JobStatus> {
@@ -408,6 +646,8 @@ fn front_table(front: &FrontView) -> String {
 enum Method {
     Get,
     Post,
+    Patch,
+    Delete,
 }
 
 /// A blocking JSON client of API v1.
@@ -463,6 +703,8 @@ impl Api {
         let mut req = match method {
             Method::Get => self.http.get(&url),
             Method::Post => self.http.post(&url),
+            Method::Patch => self.http.patch(&url),
+            Method::Delete => self.http.delete(&url),
         }
         .bearer_auth(&self.token);
         if let Some(b) = body {
@@ -490,7 +732,9 @@ impl Api {
                 ))
             })?;
         if status.is_success() {
-            return serde_json::from_slice(&bytes).map_err(|e| {
+            // 204: no body, read as JSON `null` (the unit type).
+            let bytes: &[u8] = if bytes.is_empty() { b"null" } else { &bytes };
+            return serde_json::from_slice(bytes).map_err(|e| {
                 CliError::Runtime(anyhow!(
                     "the coordinator sent an unexpected answer to {url}: {e}"
                 ))
@@ -548,6 +792,19 @@ mod tests {
             front_csv(&front),
             "w1,w2,section_time_s,violation,a,b\n0.5,1.25,8,0,1,-2\n"
         );
+    }
+
+    #[test]
+    fn lifetimes_and_times_read_and_print() {
+        assert_eq!(parse_lifetime("30d"), Ok(30 * 86_400));
+        assert_eq!(parse_lifetime("12h"), Ok(12 * 3600));
+        assert_eq!(parse_lifetime("90m"), Ok(5400));
+        assert_eq!(parse_lifetime("3600"), Ok(3600));
+        assert_eq!(parse_lifetime("3600s"), Ok(3600));
+        assert!(parse_lifetime("soon").is_err());
+        assert!(parse_lifetime("3w").is_err());
+        assert_eq!(time_text(0), "1970-01-01 00:00 UTC");
+        assert_eq!(time_text(1_700_000_000_000), "2023-11-14 22:13 UTC");
     }
 
     #[test]

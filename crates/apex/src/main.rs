@@ -5,7 +5,7 @@
 //! (a local NSGA-II run), `problem show` (a problem's variables), `serve`
 //! (the HTTP coordinator), `up` (coordinator, workers and dashboard in one
 //! process), `worker` (evaluates for coordinators), and the
-//! clients `token create` and `job submit|list|show|front|cancel`. Exit codes: 0 success, 2 bad input (a message names
+//! clients `token create|list|revoke`, `team list|set-limits` and `job submit|list|show|front|cancel|delete`. Exit codes: 0 success, 2 bad input (a message names
 //! the file, field and problem), 1 anything else.
 
 mod cli_error;
@@ -58,9 +58,11 @@ enum Command {
     Serve(serve::ServeArgs),
     /// Evaluate candidates for one or more coordinators (until SIGTERM/Ctrl-C).
     Worker(worker::WorkerArgs),
-    /// Tokens of a coordinator (admin).
+    /// Tokens of a coordinator (admin): create, list, revoke.
     Token(client::TokenArgs),
-    /// Jobs on a coordinator: submit, list, show, front, cancel.
+    /// Teams of a coordinator: fair-share weight and limits (admin).
+    Team(client::TeamArgs),
+    /// Jobs on a coordinator: submit, list, show, front, cancel, delete.
     Job(client::JobArgs),
     /// Everything on this machine: coordinator (SQLite), workers on all cores and the dashboard.
     #[command(long_about = up::LONG_ABOUT)]
@@ -81,6 +83,7 @@ fn main() {
         Command::Problem { action } => problem::run(action),
         Command::Worker(args) => worker::run(args),
         Command::Token(args) => client::token(args),
+        Command::Team(args) => client::team(args),
         Command::Job(args) => client::job(args),
         Command::Serve(args) => serve::run(args),
         Command::Up(args) => up::run(args),

@@ -4,15 +4,15 @@ use std::io::IsTerminal;
 use std::time::Duration;
 
 use anyhow::Context;
-use apex_coordinator::{shutdown_signal, Application, Config};
+use apex_coordinator::{shutdown_signal, Application, Config, StartupError};
 use clap::Args;
 
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
 
 #[derive(Args)]
 #[command(after_help = "Environment:\n  \
-    APEX_ADMIN_TOKEN   the admin token (never taken from the command line)\n  \
-    APEX_WORKER_TOKEN  a fleet-wide worker token: role worker, serves every team's jobs\n  \
+    APEX_ADMIN_TOKEN   the admin token (never taken from the command line; at least 32\n                     characters, not an example value: `openssl rand -hex 32`)\n  \
+    APEX_WORKER_TOKEN  a fleet-wide worker token: role worker, serves every team's jobs\n                     (the same rules)\n  \
     APEX_DATABASE_URL  default of --database\n  \
     APEX_BIND          default of --bind")]
 pub struct ServeArgs {
@@ -73,10 +73,14 @@ pub fn run(args: ServeArgs) -> CliResult {
         .runtime_err()?;
     runtime.block_on(async move {
         let has_admin = config.admin_token.is_some();
-        let app = Application::build(config)
-            .await
-            .context("starting the coordinator")
-            .runtime_err()?;
+        let app = match Application::build(config).await {
+            Ok(app) => app,
+            // A weak credential is bad input: exit 2 with the reason.
+            Err(StartupError::WeakCredential(why)) => {
+                return Err(anyhow::anyhow!("{why}")).input_err()
+            }
+            Err(e) => return Err(e).context("starting the coordinator").runtime_err(),
+        };
         eprintln!("apex coordinator listening on port {}", app.port());
         if !has_admin {
             eprintln!("note: APEX_ADMIN_TOKEN is not set: no token can be created over the API");

@@ -136,10 +136,14 @@ async fn serve(up: Up) -> CliResult {
         worker_token: None,
         ..Config::default()
     };
-    let app = Application::build(config)
-        .await
-        .context("starting the coordinator")
-        .runtime_err()?;
+    let app = match Application::build(config).await {
+        Ok(app) => app,
+        // A weak APEX_ADMIN_TOKEN is bad input: exit 2 with the reason.
+        Err(apex_coordinator::StartupError::WeakCredential(why)) => {
+            return Err(CliError::Input(anyhow!("{why}")))
+        }
+        Err(e) => return Err(e).context("starting the coordinator").runtime_err(),
+    };
     let base = format!("http://{}:{}", host_for_url(up.local.ip()), app.port());
 
     // One signal stops everything, in order: the workers first (they finish

@@ -14,9 +14,14 @@ pub struct WorkerArgs {
     /// Coordinator URL(s), comma-separated; the next is tried when one is unreachable.
     #[arg(long, env = "APEX_URL", value_delimiter = ',', required = true)]
     pub coordinator: Vec<String>,
-    /// Worker token (role `worker`).
+    /// A file holding the worker token (role `worker`), e.g. a mounted
+    /// secret. Give the token this way or in APEX_TOKEN: not as `--token`.
+    #[arg(long, conflicts_with = "token")]
+    pub token_file: Option<std::path::PathBuf>,
+    /// The worker token itself. Discouraged: every user of the machine sees
+    /// a command line (`ps`); use APEX_TOKEN or --token-file.
     #[arg(long, env = "APEX_TOKEN", hide_env_values = true)]
-    pub token: String,
+    pub token: Option<String>,
     /// Evaluation threads [default: all cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -49,7 +54,8 @@ pub fn run(args: WorkerArgs) -> CliResult {
             args.grace_s
         )));
     }
-    let mut config = WorkerConfig::new(args.coordinator, args.token);
+    let token = worker_token(args.token_file.as_deref(), args.token)?;
+    let mut config = WorkerConfig::new(args.coordinator, token);
     if let Some(t) = args.threads {
         config.threads = t;
         config.batch = (2 * t).clamp(1, apex_proto::MAX_LEASE_BATCH as usize) as u32;
@@ -85,6 +91,39 @@ pub fn run(args: WorkerArgs) -> CliResult {
         stats.releases
     );
     Ok(())
+}
+
+/// The token from `--token-file`, else `APEX_TOKEN` or `--token` (clap
+/// reads both into `token`); a token on the command line itself is warned
+/// about, since `ps` shows it to every user of the machine.
+fn worker_token(file: Option<&std::path::Path>, token: Option<String>) -> CliResult<String> {
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CliError::Input(anyhow!("--token-file {}: {e}", path.display())))?;
+        let token = text.trim();
+        if token.is_empty() || token.lines().count() != 1 {
+            return Err(CliError::Input(anyhow!(
+                "--token-file {}: the file must hold the token alone, on one line",
+                path.display()
+            )));
+        }
+        return Ok(token.to_owned());
+    }
+    let from_env = std::env::var("APEX_TOKEN").ok();
+    match token.filter(|t| !t.trim().is_empty()) {
+        Some(t) => {
+            if from_env.as_deref() != Some(t.as_str()) {
+                eprintln!(
+                    "warning: --token puts the token on the command line, where `ps` shows it; \
+                     use APEX_TOKEN or --token-file"
+                );
+            }
+            Ok(t)
+        }
+        None => Err(CliError::Input(anyhow!(
+            "no worker token: set APEX_TOKEN or pass --token-file FILE"
+        ))),
+    }
 }
 
 /// Completes on Ctrl-C or SIGTERM.

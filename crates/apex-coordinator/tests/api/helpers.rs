@@ -16,9 +16,9 @@ use serde_json::Value;
 use sqlx::Connection;
 use uuid::Uuid;
 
-pub const ADMIN_TOKEN: &str = "test-admin-token-0123456789";
+pub const ADMIN_TOKEN: &str = "test-admin-token-0123456789abcdef0123456789";
 /// The fleet-wide worker token of `Config::worker_token` (`APEX_WORKER_TOKEN`).
-pub const FLEET_WORKER_TOKEN: &str = "test-fleet-worker-token-98765";
+pub const FLEET_WORKER_TOKEN: &str = "test-fleet-worker-token-98765fedcba9876543210";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Engine {
@@ -101,6 +101,26 @@ impl TestDb {
         }
     }
 
+    /// The SQLite file (`None` on PostgreSQL).
+    pub fn sqlite_path(&self) -> Option<std::path::PathBuf> {
+        self._dir.as_ref().map(|d| d.path().join("apex.db"))
+    }
+
+    /// Drops the PostgreSQL database at once, ending the connections to it
+    /// (a database lost under a running coordinator).
+    pub async fn drop_now(&self) {
+        if let Some((admin_url, name)) = &self.pg {
+            let mut conn = sqlx::PgConnection::connect(admin_url)
+                .await
+                .expect("connect");
+            sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+                .execute(&mut conn)
+                .await
+                .expect("drop the database");
+            let _ = conn.close().await;
+        }
+    }
+
     /// Drops a PostgreSQL test database (SQLite's folder goes with `self`).
     pub async fn drop_db(self) {
         if let Some((admin_url, name)) = &self.pg {
@@ -123,6 +143,7 @@ pub fn test_config(db: &TestDb) -> Config {
         lease_duration: Duration::from_secs(30),
         heartbeat_interval: Duration::from_secs(5),
         driver_tick: Duration::from_millis(20),
+        ..Config::default()
     }
 }
 
@@ -178,6 +199,8 @@ impl TestApp {
             .json(&TokenRequest {
                 team: team.into(),
                 role,
+                label: None,
+                expires_in_s: None,
             })
             .send()
             .await

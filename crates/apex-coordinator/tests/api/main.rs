@@ -8,3 +8,4 @@ mod leases;
 mod openapi;
 mod plots;
 mod run;
+mod tenancy;

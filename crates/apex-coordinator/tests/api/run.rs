@@ -471,6 +471,8 @@ async fn unbuildable_problem_fails_the_job(db: &TestDb) {
         seed: 1,
         budget: json!({"termination": {"generations": 1}, "budget_evaluations": 16, "objective_names": ["f1", "f2"]}),
         state: serde_json::to_string(&opt).unwrap(),
+        budget_evaluations: 16,
+        estimated_cost: 16,
     };
     let job = store
         .create_job(team.id, &new_job, &candidates, apex_coordinator::now_ms())

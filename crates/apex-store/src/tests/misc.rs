@@ -18,18 +18,19 @@ async fn reported_results_fill_the_cache_and_answer_later_candidates() {
         let p = json_hash(&problem_spec());
         for c in candidates(0, 3) {
             assert_eq!(
-                s.cached_result(&p, &json_hash(&c.x)).await.unwrap(),
+                s.cached_result(r.team, &p, &json_hash(&c.x)).await.unwrap(),
                 Some(result_for(c.id)),
             );
         }
         assert_eq!(
-            s.cached_result(&p, &json_hash(&json!([123.0])))
+            s.cached_result(r.team, &p, &json_hash(&json!([123.0])))
                 .await
                 .unwrap(),
             None
         );
         assert_eq!(
             s.cached_result(
+                r.team,
                 &json_hash(&json!({"other": 1})),
                 &json_hash(&candidates(0, 1)[0].x)
             )
@@ -104,12 +105,19 @@ async fn reported_results_fill_the_cache_and_answer_later_candidates() {
 async fn workers_register_heartbeat_and_go_lost() {
     each_engine(|db| async move {
         let s = &db.store;
+        let team = s.create_team("alpha", T0).await.unwrap().id;
         let a = s
-            .register_worker("rack-1", &["dlc".into(), "zdt1".into()], 16, T0)
+            .register_worker(
+                "rack-1",
+                &["dlc".into(), "zdt1".into()],
+                16,
+                &owner(team),
+                T0,
+            )
             .await
             .unwrap();
         let b = s
-            .register_worker("rack-2", &problems(), 8, T0)
+            .register_worker("rack-2", &problems(), 8, &owner(team), T0)
             .await
             .unwrap();
         s.heartbeat(a, T0 + 50_000).await.unwrap();
@@ -119,7 +127,8 @@ async fn workers_register_heartbeat_and_go_lost() {
             Err(E::NotFound { what: "worker" })
         ));
         assert!(matches!(
-            s.register_worker("", &problems(), 1, T0).await,
+            s.register_worker("", &problems(), 1, &owner(team), T0)
+                .await,
             Err(E::InvalidInput(_))
         ));
 

@@ -11,6 +11,7 @@ mod handout;
 mod jobs;
 mod leases;
 mod misc;
+mod tenancy;
 mod tokens;
 mod upgrade;
 
@@ -177,6 +178,8 @@ pub(crate) fn new_job(name: &str) -> NewJob {
         seed: 42,
         budget: json!({"evaluations": 1000}),
         state: r#"{"opaque":"state","rng":"0123"}"#.to_owned(),
+        budget_evaluations: 1000,
+        estimated_cost: 1000,
     }
 }
 
@@ -194,6 +197,23 @@ pub(crate) fn result_for(id: u64) -> Value {
     json!({"objectives": [id as f64, 1.0 / (id as f64 + 1.0)], "violation": 0.0})
 }
 
+/// A worker owner of `team`, as a stored token of it would register.
+pub(crate) fn owner(team: TeamId) -> WorkerOwner {
+    WorkerOwner {
+        team,
+        credential: format!("token:{team}"),
+    }
+}
+
+/// A token spec of `role` that never expires.
+pub(crate) fn spec(role: Role, label: &str) -> TokenSpec {
+    TokenSpec {
+        role,
+        label: label.to_owned(),
+        expires_at: None,
+    }
+}
+
 pub(crate) fn problems() -> Vec<String> {
     vec!["dlc".to_owned()]
 }
@@ -208,7 +228,7 @@ pub(crate) struct Running {
 pub(crate) async fn running_job(store: &Store, n: u64) -> Running {
     let team = store.create_team("alpha", T0).await.unwrap().id;
     let worker = store
-        .register_worker("w1", &problems(), 2, T0)
+        .register_worker("w1", &problems(), 2, &owner(team), T0)
         .await
         .unwrap();
     let job = store

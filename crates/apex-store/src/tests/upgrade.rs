@@ -9,6 +9,7 @@ use super::*;
 
 const TEAM: &str = "0b6f2f4e-1111-4c3a-9a57-2f3c5e0b7d01";
 const JOB: &str = "0b6f2f4e-2222-4c3a-9a57-2f3c5e0b7d02";
+const WORKER: &str = "0b6f2f4e-3333-4c3a-9a57-2f3c5e0b7d03";
 
 /// The first schema's rows: a running job at generation 1 with its state in
 /// `jobs.state`, generation 0 evaluated, generation 1 pending, one history row.
@@ -19,8 +20,8 @@ fn legacy_rows(blob: impl Fn(&str) -> String) -> Vec<String> {
         format!(
             "INSERT INTO jobs (id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
              seed, budget, status, state, generation, evaluations, version, created_at, updated_at) \
-             VALUES ('{JOB}', '{TEAM}', 'old', 'dlc', '{{\"track\": \"x\"}}', 'h', '{{}}', 1, '{{}}', \
-             'running', 'S-old', 1, 1, 1, 1, 1)"
+             VALUES ('{JOB}', '{TEAM}', 'old', 'dlc', '{{\"track\": \"x\"}}', 'h', '{{}}', 1, \
+             '{{\"budget_evaluations\": 24}}', 'running', 'S-old', 1, 1, 1, 1, 1)"
         ),
         format!(
             "INSERT INTO candidates (job_id, candidate_id, generation, x, cache_key, status, result, done_at) \
@@ -40,6 +41,10 @@ fn legacy_rows(blob: impl Fn(&str) -> String) -> Vec<String> {
         format!(
             "INSERT INTO generations (job_id, generation, evaluations, hypervolume, feasible_share, \
              front, created_at) VALUES ('{JOB}', 0, 1, 0.5, 1.0, '[{{\"a\": 1}}, {{\"b\": 2}}]', 1)"
+        ),
+        format!(
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at) \
+             VALUES ('{WORKER}', 'old-worker', '[\"dlc\"]', 1, 1, 1)"
         ),
     ]
 }
@@ -76,8 +81,23 @@ async fn check_upgraded(store: &Store) {
             .len(),
         1
     );
+    // Migration 0005 (postgres 0006): the quotas read the budget written
+    // before it; a worker of then has no owner (it must register again);
+    // the team has the default weight and limits.
+    let record = store.team_record(team).await.unwrap();
+    assert_eq!(record.limits, TeamLimits::DEFAULT);
+    assert_eq!(
+        record.usage,
+        TeamUsage {
+            active_jobs: 1,
+            queued_evaluations: 23,
+            stored_evaluations: 24
+        }
+    );
+    let old = WorkerId(uuid::Uuid::parse_str(WORKER).unwrap());
+    assert_eq!(store.worker(old, T0, 1).await.unwrap().unwrap().owner, None);
     let worker = store
-        .register_worker("after-upgrade", &["dlc".to_owned()], 1, T0)
+        .register_worker("after-upgrade", &["dlc".to_owned()], 1, &owner(team), T0)
         .await
         .unwrap();
     let lease = store
