@@ -224,6 +224,25 @@ impl TestApp {
         serde_json::from_str(&text).expect("job view")
     }
 
+    /// GET `path` (under `/api/v1`) with `token`: the answer as it came.
+    pub async fn get(&self, token: &str, path: &str) -> reqwest::Response {
+        self.client
+            .get(self.url(path))
+            .bearer_auth(token)
+            .send()
+            .await
+            .expect("GET")
+    }
+
+    /// GET `path` with `token`, read as JSON.
+    pub async fn get_json<T: serde::de::DeserializeOwned>(&self, token: &str, path: &str) -> T {
+        self.get(token, path)
+            .await
+            .json()
+            .await
+            .expect("a JSON answer")
+    }
+
     pub async fn job(&self, token: &str, id: Uuid) -> JobView {
         self.client
             .get(self.url(&format!("/jobs/{id}")))

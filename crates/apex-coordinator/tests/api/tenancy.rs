@@ -18,16 +18,7 @@ fn issue_job() -> Value {
 }
 
 async fn team_id(app: &TestApp, name: &str) -> Uuid {
-    let teams: Vec<TeamView> = app
-        .client
-        .get(app.url("/teams"))
-        .bearer_auth(ADMIN_TOKEN)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let teams: Vec<TeamView> = app.get_json(ADMIN_TOKEN, "/teams").await;
     teams
         .into_iter()
         .find(|t| t.name == name)
@@ -242,16 +233,7 @@ async fn quotas(db: &TestDb) {
     app.submit(&b, &small("theirs")).await;
     app.submit(&b, &small("theirs too")).await;
     // The team admin reads its own team's limits and usage, not the others'.
-    let teams: Vec<TeamView> = app
-        .client
-        .get(app.url("/teams"))
-        .bearer_auth(&a_admin)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let teams: Vec<TeamView> = app.get_json(&a_admin, "/teams").await;
     assert_eq!(teams.len(), 1);
     assert_eq!(teams[0].usage.active_jobs, 1);
     assert_eq!(teams[0].usage.queued_evaluations, 40);
@@ -364,26 +346,11 @@ async fn token_lifecycle(db: &TestDb) {
     let b_admin = app.token("team-b", Role::Admin).await;
     // Used on both coordinators.
     for a in [&app, &other] {
-        let r = a
-            .client
-            .get(a.url("/jobs"))
-            .bearer_auth(&viewer.token)
-            .send()
-            .await
-            .unwrap();
+        let r = a.get(&viewer.token, "/jobs").await;
         assert_eq!(r.status(), StatusCode::OK);
     }
     // Listed, never with a secret; the last use is known.
-    let listed = app
-        .client
-        .get(app.url("/tokens"))
-        .bearer_auth(ADMIN_TOKEN)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let listed = app.get(ADMIN_TOKEN, "/tokens").await.text().await.unwrap();
     assert!(!listed.contains(&viewer.token), "a secret was listed");
     let tokens: Vec<TokenView> = serde_json::from_str(&listed).unwrap();
     let mine = tokens.iter().find(|t| t.id == viewer.id).expect("listed");
@@ -393,16 +360,7 @@ async fn token_lifecycle(db: &TestDb) {
     );
     assert_eq!(mine.expires_at_ms, Some(expiry));
     for _ in 0..100 {
-        let tokens: Vec<TokenView> = app
-            .client
-            .get(app.url("/tokens"))
-            .bearer_auth(ADMIN_TOKEN)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let tokens: Vec<TokenView> = app.get_json(ADMIN_TOKEN, "/tokens").await;
         if tokens
             .iter()
             .any(|t| t.id == viewer.id && t.last_used_at_ms.is_some())
@@ -412,16 +370,7 @@ async fn token_lifecycle(db: &TestDb) {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     // Another team's admin neither sees nor revokes it.
-    let theirs: Vec<TokenView> = app
-        .client
-        .get(app.url("/tokens"))
-        .bearer_auth(&b_admin)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let theirs: Vec<TokenView> = app.get_json(&b_admin, "/tokens").await;
     assert!(theirs.iter().all(|t| t.team == "team-b"));
     let r = app
         .client
@@ -441,35 +390,17 @@ async fn token_lifecycle(db: &TestDb) {
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
     assert!(r.json::<TokenView>().await.unwrap().revoked);
-    let r = app
-        .client
-        .get(app.url("/jobs"))
-        .bearer_auth(&viewer.token)
-        .send()
-        .await
-        .unwrap();
+    let r = app.get(&viewer.token, "/jobs").await;
     expect_problem(r, StatusCode::UNAUTHORIZED).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let r = other
-        .client
-        .get(other.url("/jobs"))
-        .bearer_auth(&viewer.token)
-        .send()
-        .await
-        .unwrap();
+    let r = other.get(&viewer.token, "/jobs").await;
     expect_problem(r, StatusCode::UNAUTHORIZED).await;
     // An expired token is refused like a revoked one.
     let submitter = app.token("team-a", Role::Submitter).await;
     db.execute("UPDATE tokens SET expires_at = 1 WHERE revoked = false AND role = 'submitter'")
         .await;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let r = app
-        .client
-        .get(app.url("/jobs"))
-        .bearer_auth(&submitter)
-        .send()
-        .await
-        .unwrap();
+    let r = app.get(&submitter, "/jobs").await;
     expect_problem(r, StatusCode::UNAUTHORIZED).await;
     other.stop().await;
     app.stop().await;
@@ -534,21 +465,7 @@ async fn workers_are_bound_to_their_tokens(db: &TestDb) {
         .await;
     assert_eq!(r.status(), StatusCode::OK);
     // Who sees which worker.
-    let workers = |token: String| {
-        let app = &app;
-        async move {
-            app.client
-                .get(app.url("/workers"))
-                .bearer_auth(token)
-                .send()
-                .await
-                .unwrap()
-                .json::<Vec<WorkerView>>()
-                .await
-                .unwrap()
-        }
-    };
-    let seen_by_b = workers(b_viewer.clone()).await;
+    let seen_by_b: Vec<WorkerView> = app.get_json(&b_viewer, "/workers").await;
     let ids: Vec<Uuid> = seen_by_b.iter().map(|w| w.id).collect();
     assert!(
         ids.contains(&bw) && ids.contains(&fleet) && !ids.contains(&aw),
@@ -561,14 +478,14 @@ async fn workers_are_bound_to_their_tokens(db: &TestDb) {
         ("fleet", 0),
         "anonymous capacity"
     );
-    let seen_by_a = workers(a_viewer).await;
+    let seen_by_a: Vec<WorkerView> = app.get_json(&a_viewer, "/workers").await;
     let mine = seen_by_a.iter().find(|w| w.id == aw).unwrap();
     assert_eq!(
         (mine.name.as_str(), mine.evaluations),
         ("rack-a.example", 4)
     );
     assert!(seen_by_a.iter().all(|w| w.id != bw));
-    let all = workers(ADMIN_TOKEN.to_owned()).await;
+    let all: Vec<WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
     assert_eq!(all.len(), 3, "the admin team sees every worker");
     assert_eq!(
         all.iter().find(|w| w.id == fleet).unwrap().name,
@@ -674,21 +591,11 @@ async fn guessing_tokens_is_braked_per_address() {
     config.auth_failures_per_minute = 5;
     let app = spawn_app(config).await;
     let viewer = app.token("team-a", Role::Viewer).await;
-    let get = |token: String| {
-        let app = &app;
-        async move {
-            app.client
-                .get(app.url("/jobs"))
-                .bearer_auth(token)
-                .send()
-                .await
-                .unwrap()
-        }
-    };
-    assert_eq!(get(viewer.clone()).await.status(), StatusCode::OK);
+    assert_eq!(app.get(&viewer, "/jobs").await.status(), StatusCode::OK);
     let mut statuses = Vec::new();
     for i in 0..20 {
-        statuses.push(get(format!("apex_guess_{i:04}")).await.status());
+        let guess = format!("apex_guess_{i:04}");
+        statuses.push(app.get(&guess, "/jobs").await.status());
     }
     assert_eq!(&statuses[..5], &[StatusCode::UNAUTHORIZED; 5]);
     assert!(
@@ -697,7 +604,7 @@ async fn guessing_tokens_is_braked_per_address() {
             .all(|s| *s == StatusCode::TOO_MANY_REQUESTS),
         "{statuses:?}"
     );
-    let r = get("apex_guess_last".into()).await;
+    let r = app.get("apex_guess_last", "/jobs").await;
     let retry: u64 = r.headers()["retry-after"]
         .to_str()
         .unwrap()
@@ -706,7 +613,7 @@ async fn guessing_tokens_is_braked_per_address() {
     assert!((1..=61).contains(&retry), "{retry}");
     expect_problem(r, StatusCode::TOO_MANY_REQUESTS).await;
     // A token that authenticated before is not locked out by the guesser.
-    assert_eq!(get(viewer).await.status(), StatusCode::OK);
+    assert_eq!(app.get(&viewer, "/jobs").await.status(), StatusCode::OK);
     app.stop().await;
     db.drop_db().await;
 }
@@ -785,13 +692,7 @@ async fn small_protocol_items(db: &TestDb) {
     lose_database(db).await;
     let mut last = None;
     for _ in 0..50 {
-        let r = app
-            .client
-            .get(app.url("/jobs"))
-            .bearer_auth(ADMIN_TOKEN)
-            .send()
-            .await
-            .unwrap();
+        let r = app.get(ADMIN_TOKEN, "/jobs").await;
         if r.status() != StatusCode::OK {
             last = Some(r);
             break;
