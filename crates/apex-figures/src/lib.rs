@@ -332,6 +332,106 @@ pub fn speed_profile(runs: &[Run], profiles: &[(&str, &QssProfile)]) -> Result<S
     apex_plot::line_chart("Speed along the track", "s [m]", "v [km/h]", &series)
 }
 
+/// Diverging colours of [`gain_map`], most time lost to most time gained.
+const GAIN_COLOURS: [(u8, u8, u8); 5] = [
+    (0xB2, 0x18, 0x2B),
+    (0xEF, 0x8A, 0x62),
+    (0x99, 0x99, 0x99),
+    (0x67, 0xA9, 0xCF),
+    (0x21, 0x66, 0xAC),
+];
+
+/// The lap's centre line coloured by the time each section gained against its
+/// baseline (`sections`: from, to, gain [s], positive = faster), each section
+/// labelled with its number and gain.
+pub fn gain_map(track: &Track, sections: &[(f64, f64, f64)]) -> Result<String, PlotError> {
+    let mut outline = track_outline(track);
+    outline.markers = vec![("S/F".to_string(), track.world_at(0.0, 0.0))];
+    let most = sections.iter().map(|s| s.2.abs()).fold(1e-3, f64::max);
+    let band = |g: f64| {
+        let f = (g / most).clamp(-1.0, 1.0);
+        (((f + 1.0) / 2.0 * 5.0).floor() as usize).min(4)
+    };
+    let names = [
+        "most time lost",
+        "time lost",
+        "about the same",
+        "time gained",
+        "most time gained",
+    ];
+    let mut paths = Vec::new();
+    let mut labels = Vec::new();
+    for (i, &(from, to, gain)) in sections.iter().enumerate() {
+        let n = ((to - from) / 2.0).ceil().max(2.0) as usize;
+        let pts: Vec<(f64, f64)> = (0..=n)
+            .map(|k| track.world_at(from + (to - from) * k as f64 / n as f64, 0.0))
+            .collect();
+        let b = band(gain);
+        let (r, g, bl) = GAIN_COLOURS[b];
+        let mut style = Style::solid(0).with_colour(Colour::Rgb(r, g, bl));
+        style.width = 5;
+        paths.push(Series::new(names[b], pts, style));
+        let mid = 0.5 * (from + to);
+        let (wl, _) = track.widths_at(mid);
+        labels.push((
+            format!("S{} {:+.2} s", i + 1, gain),
+            track.world_at(mid, wl + 8.0),
+        ));
+    }
+    paths.push(
+        Series::new(
+            "",
+            labels.iter().map(|l| l.1).collect(),
+            Style::markers(7, MarkerShape::Circle).with_colour(Colour::Rgb(0x33, 0x33, 0x33)),
+        )
+        .with_annotations(labels),
+    );
+    apex_plot::track_map(
+        &format!("{}: time gained per section", track.name()),
+        &outline,
+        &paths,
+    )
+}
+
+/// A section's front for [`section_fronts`]: its label, its points and the chosen one.
+pub struct SectionFront {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub chosen: (f64, f64),
+}
+
+/// Each section's final front in the normalised plane (w1 = t / t_base,
+/// w2 = v_base / v, the baseline at (1, 1)) and the chosen point of each.
+pub fn section_fronts(fronts: &[SectionFront]) -> Result<String, PlotError> {
+    let mut series: Vec<Series> = fronts
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            Series::new(
+                f.label.clone(),
+                f.points.clone(),
+                Style::markers(i, MarkerShape::Circle),
+            )
+        })
+        .collect();
+    series.push(Series::new(
+        "chosen",
+        fronts.iter().map(|f| f.chosen).collect(),
+        Style::markers(0, MarkerShape::Diamond).with_colour(Colour::Rgb(0, 0, 0)),
+    ));
+    series.push(Series::new(
+        "baseline",
+        vec![(1.0, 1.0)],
+        Style::markers(0, MarkerShape::Square).with_colour(Colour::Rgb(0x70, 0x70, 0x70)),
+    ));
+    apex_plot::scatter(
+        "Section fronts",
+        "w1 = t / t_base",
+        "w2 = v_base / v",
+        &series,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -22,9 +22,9 @@
 //! - reaching C within the time cap [share of the section not covered].
 
 use apex_opt::{Evaluation, Problem, ProblemSpec, Variable};
-use apex_sim::{
-    Scenario, SimConfig, SimResult, Summary, VehicleParams, ViolationKind, DECISION_NAMES,
-};
+
+use crate::freed::FreedParameters;
+use apex_sim::{Scenario, SimConfig, SimResult, Summary, DECISION_NAMES};
 use serde::{Deserialize, Serialize};
 
 /// The registry name.
@@ -112,8 +112,8 @@ pub struct VariableInfo {
 pub struct CornerProblem {
     options: CornerOptions,
     scenario: Scenario,
-    /// The vehicle file as JSON, for setting freed parameters by path.
-    vehicle_json: serde_json::Value,
+    /// The vehicle parameters freed as variables.
+    freed: FreedParameters,
     spec: ProblemSpec,
     baseline_x: Vec<f64>,
     baseline: Summary,
@@ -133,28 +133,6 @@ fn unit_of(name: &str) -> &'static str {
         "gear"
     } else {
         "-"
-    }
-}
-
-/// Reads a number at a dotted path of a JSON value.
-fn get_path<'a>(v: &'a serde_json::Value, path: &str) -> Option<&'a serde_json::Value> {
-    path.split('.').try_fold(v, |node, key| node.get(key))
-}
-
-fn set_path(v: &mut serde_json::Value, path: &str, x: f64) -> bool {
-    let mut node = v;
-    for key in path.split('.') {
-        match node.get_mut(key) {
-            Some(n) => node = n,
-            None => return false,
-        }
-    }
-    match serde_json::Number::from_f64(x) {
-        Some(n) => {
-            *node = serde_json::Value::Number(n);
-            true
-        }
-        None => false,
     }
 }
 
@@ -328,9 +306,6 @@ impl CornerProblem {
                 baseline.violations
             ));
         }
-        let vehicle_json =
-            serde_json::to_value(&scenario.vehicle.params).map_err(|e| e.to_string())?;
-
         let f = o.bound_fraction;
         let mut baseline_x = scenario.driver.decision();
         if !(g_lo..=g_hi).contains(&scenario.driver.plan.corner_gear) {
@@ -356,37 +331,17 @@ impl CornerProblem {
             };
             variables.push(v);
         }
-        for path in &o.vehicle_parameters {
-            let b = get_path(&vehicle_json, path)
-                .and_then(serde_json::Value::as_f64)
-                .ok_or_else(|| {
-                    format!("vehicle parameter `{path}` is not a number in the vehicle file")
-                })?;
-            if b == 0.0 {
-                return Err(format!(
-                    "vehicle parameter `{path}` is 0: give it a value to vary around"
-                ));
-            }
-            let (lo, hi) = ((1.0 - f) * b, (1.0 + f) * b);
-            let (lo, hi) = (lo.min(hi), lo.max(hi));
-            // Check that both ends make a valid car before the optimiser tries them.
-            for end in [lo, hi] {
-                let mut v = vehicle_json.clone();
-                set_path(&mut v, path, end);
-                let p: VehicleParams = serde_json::from_value(v).map_err(|e| e.to_string())?;
-                p.validate("vehicle")
-                    .map_err(|e| format!("`{path}` = {end}: {e}"))?;
-            }
-            variables.push(Variable::real(format!("vehicle.{path}"), lo, hi));
-            baseline_x.push(b);
-        }
+        let (freed, freed_variables, freed_baseline) =
+            FreedParameters::new(&scenario.vehicle.params, &o.vehicle_parameters, f)?;
+        variables.extend(freed_variables);
+        baseline_x.extend(freed_baseline);
         let spec = ProblemSpec::new(variables, vec!["w1".into(), "w2".into()])
             .with_metrics(vec!["section_time_s".into(), "exit_speed_kmh".into()]);
         spec.validate().map_err(|e| e.to_string())?;
         Ok(CornerProblem {
             options,
             scenario,
-            vehicle_json,
+            freed,
             spec,
             baseline_x,
             baseline,
@@ -454,14 +409,7 @@ impl CornerProblem {
                 .run_decision(x, &config)
                 .map_err(|e| e.to_string());
         }
-        let mut v = self.vehicle_json.clone();
-        for (path, &value) in self.options.vehicle_parameters.iter().zip(&x[n..]) {
-            if !set_path(&mut v, path, value) {
-                return Err(format!("cannot set vehicle parameter `{path}` to {value}"));
-            }
-        }
-        let params: VehicleParams = serde_json::from_value(v).map_err(|e| e.to_string())?;
-        params.validate("vehicle").map_err(|e| e.to_string())?;
+        let params = self.freed.vehicle(&x[n..])?;
         let scenario = Scenario {
             vehicle: apex_sim::Vehicle::new(params),
             ..self.scenario.clone()
@@ -486,9 +434,6 @@ impl CornerProblem {
     /// ranking of infeasible candidates is the same as it has always been.
     pub fn score(&self, s: &Summary) -> Evaluation {
         let (base_t, base_v) = self.baseline_time_and_speed();
-        let (t, v) = (s.time_or_stop_s(), s.speed_or_stop_kmh());
-        let w1 = t / base_t;
-        let w2 = base_v / v.max(1.0);
         let limit = self.options.deviation_limit_m;
         let mut violation = 0.0;
         let mut reasons = Vec::new();
@@ -505,27 +450,14 @@ impl CornerProblem {
                 ));
             }
         }
-        for v in &s.violations {
-            let tag = match v.kind {
-                ViolationKind::OffTrack => "c2",
-                ViolationKind::WheelLock => "c3",
-                ViolationKind::Spin => "c5",
-                ViolationKind::TimeCap => "time cap",
-                ViolationKind::Unfinished => "not finished",
-                ViolationKind::Diverged => "diverged",
-                // The gate at B and C is this problem's own c2 above, with its own limit.
-                ViolationKind::GateMissed => continue,
-            };
-            violation += v.amount;
-            reasons.push(format!("{tag}: {}", v.detail));
-        }
-        let metrics = vec![t, v];
-        if violation > 0.0 {
-            Evaluation::infeasible(vec![w1, w2], violation, reasons.join("; "))
-                .with_metrics(metrics)
-        } else {
-            Evaluation::new(vec![w1, w2]).with_metrics(metrics)
-        }
+        crate::scoring::paper_score(
+            s.time_or_stop_s(),
+            s.speed_or_stop_kmh(),
+            base_t,
+            base_v,
+            &s.violations,
+            (violation, reasons),
+        )
     }
 }
 

@@ -9,10 +9,15 @@
 //! and for a worker.
 
 pub mod corner;
+pub mod freed;
+pub mod lap;
+pub mod scoring;
+pub mod section;
 
 use apex_opt::Problem;
 
 pub use corner::{CornerOptions, CornerProblem};
+pub use section::{SectionOptions, SectionProblem};
 
 /// A problem that could not be built from its name and options.
 #[derive(Debug, thiserror::Error)]
@@ -25,7 +30,7 @@ pub enum ProblemError {
 
 /// Every problem name [`build`] accepts.
 pub fn names() -> Vec<&'static str> {
-    let mut v = vec![corner::NAME];
+    let mut v = vec![corner::NAME, section::NAME];
     v.extend_from_slice(apex_opt::problems::benchmark_names());
     v
 }
@@ -48,6 +53,11 @@ pub fn evaluation_cost(name: &str, options: &serde_json::Value) -> Result<u64, P
         } else {
             serde_json::from_value(options.clone()).map_err(|e| invalid(e.to_string()))?
         };
+        return opts.max_steps().map_err(invalid);
+    }
+    if name.eq_ignore_ascii_case(section::NAME) {
+        let opts: SectionOptions =
+            serde_json::from_value(options.clone()).map_err(|e| invalid(e.to_string()))?;
         return opts.max_steps().map_err(invalid);
     }
     if !apex_opt::problems::benchmark_names()
@@ -80,6 +90,15 @@ pub fn build(name: &str, options: &serde_json::Value) -> Result<Box<dyn Problem>
             reason,
         })?;
         return Ok(Box::new(p));
+    }
+    if name.eq_ignore_ascii_case(section::NAME) {
+        let invalid = |reason: String| ProblemError::InvalidOptions {
+            problem: name.into(),
+            reason,
+        };
+        let opts: SectionOptions =
+            serde_json::from_value(options.clone()).map_err(|e| invalid(e.to_string()))?;
+        return Ok(Box::new(SectionProblem::new(opts).map_err(invalid)?));
     }
     let p = apex_opt::problems::problem_by_name(name)
         .ok_or_else(|| ProblemError::Unknown(name.to_string()))?;

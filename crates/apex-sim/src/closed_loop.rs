@@ -175,9 +175,23 @@ impl ClosedLoopFile {
     pub fn envelope_use(&self) -> EnvelopeUse {
         EnvelopeUse {
             lateral: self.speed.lateral_use,
-            longitudinal: self.speed.longitudinal_use,
+            traction: self.speed.longitudinal_use,
+            braking: self.speed.longitudinal_use,
         }
     }
+}
+
+/// What the driver carries from one instant to the next: where a chained
+/// section's driver takes over (times on the chain's clock).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FollowerState {
+    pub steering_wheel_rad: f64,
+    pub throttle: f64,
+    pub brake: f64,
+    pub gear: i8,
+    pub last_shift_s: Option<f64>,
+    pub integral: f64,
+    pub last_sample_s: Option<f64>,
 }
 
 /// The driver while it drives.
@@ -234,6 +248,30 @@ impl<'a> LineFollower<'a> {
         d.steering_wheel_rad = d.feedforward(0.0, v0);
         d.set_pedals(a0, v0);
         d
+    }
+
+    /// Its state now.
+    pub fn state(&self) -> FollowerState {
+        FollowerState {
+            steering_wheel_rad: self.steering_wheel_rad,
+            throttle: self.throttle,
+            brake: self.brake,
+            gear: self.gear,
+            last_shift_s: self.last_shift_s.is_finite().then_some(self.last_shift_s),
+            integral: self.integral,
+            last_sample_s: self.last_sample_s,
+        }
+    }
+
+    /// Takes over from another driver's state (a chained section).
+    pub fn resume(&mut self, s: &FollowerState) {
+        self.steering_wheel_rad = s.steering_wheel_rad;
+        self.throttle = s.throttle;
+        self.brake = s.brake;
+        self.gear = s.gear;
+        self.last_shift_s = s.last_shift_s.unwrap_or(f64::NEG_INFINITY);
+        self.integral = s.integral;
+        self.last_sample_s = s.last_sample_s;
     }
 
     /// Steady-state steering-wheel angle for the line's curvature ahead of `s`.

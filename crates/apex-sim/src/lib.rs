@@ -102,6 +102,35 @@ pub mod defaults {
         include_str!("../../../data/drivers/closed_loop.toml");
     /// `data/tracks/circuit.toml`: how surveyed circuits are imported and cut into sections.
     pub const CIRCUIT_SETTINGS_TOML: &str = include_str!("../../../data/tracks/circuit.toml");
+    /// The surveyed circuits shipped in `data/tracks/racetrack-database/`
+    /// (TUMFTM racetrack-database, LGPL-3.0): name, centre line with widths,
+    /// racing line. Jobs name them instead of sending the files.
+    pub const CIRCUITS: [(&str, &str, &str); 3] = [
+        (
+            "BrandsHatch",
+            include_str!("../../../data/tracks/racetrack-database/BrandsHatch.csv"),
+            include_str!("../../../data/tracks/racetrack-database/BrandsHatch_raceline.csv"),
+        ),
+        (
+            "Oschersleben",
+            include_str!("../../../data/tracks/racetrack-database/Oschersleben.csv"),
+            include_str!("../../../data/tracks/racetrack-database/Oschersleben_raceline.csv"),
+        ),
+        (
+            "Norisring",
+            include_str!("../../../data/tracks/racetrack-database/Norisring.csv"),
+            include_str!("../../../data/tracks/racetrack-database/Norisring_raceline.csv"),
+        ),
+    ];
+
+    /// A shipped circuit's files by name (case-insensitive): `(centre, raceline)`.
+    pub fn circuit(name: &str) -> Option<(&'static str, &'static str)> {
+        CIRCUITS
+            .iter()
+            .find(|c| c.0.eq_ignore_ascii_case(name))
+            .map(|c| (c.1, c.2))
+    }
+
     /// File names under which `apex defaults export` writes them.
     pub const FILES: [(&str, &str); 5] = [
         ("vehicle.toml", VEHICLE_TOML),

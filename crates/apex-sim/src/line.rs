@@ -219,6 +219,61 @@ impl LineProfile {
         }
     }
 
+    /// The line moved sideways by `delta(σ) = (d, d′, d″)` along its own
+    /// normal, σ its own arc length from A (`distance_m`). The geometry of the
+    /// moved line follows from this one's by the same offset-curve formulas
+    /// as in the module doc, with this line as the reference curve (its
+    /// curvature is smooth, so they are well conditioned as long as |d κ| ≪ 1).
+    /// Points keep their centre-line s (the move along the line is second
+    /// order); their offset n is carried over through the angle between the
+    /// line and the centre line.
+    pub fn displaced(&self, track: &Track, delta: &dyn Fn(f64) -> (f64, f64, f64)) -> LineProfile {
+        let n = self.points.len();
+        let mut points = Vec::with_capacity(n);
+        let mut distance = 0.0;
+        let mut prev_rate: Option<f64> = None;
+        for i in 0..n {
+            let p = &self.points[i];
+            let (d, dd, ddd) = delta(p.distance_m);
+            // dκ/dσ by central differences of this line's (smooth) curvature.
+            let (a, b) = (
+                &self.points[i.saturating_sub(1)],
+                &self.points[(i + 1).min(n - 1)],
+            );
+            let span = b.distance_m - a.distance_m;
+            let dk = if span > 1e-9 {
+                (b.curvature_per_m - a.curvature_per_m) / span
+            } else {
+                0.0
+            };
+            let k = p.curvature_per_m;
+            let q = 1.0 - d * k;
+            let rate2 = q * q + dd * dd;
+            let cross = q * (q * k + ddd) + dd * (2.0 * dd * k + d * dk);
+            let (sh, ch) = p.heading_rad.sin_cos();
+            let rate = rate2.sqrt();
+            if let (Some(r0), Some(prev)) = (prev_rate, i.checked_sub(1)) {
+                distance += 0.5 * (r0 + rate) * (p.distance_m - self.points[prev].distance_m);
+            }
+            prev_rate = Some(rate);
+            let centre = track.point_at(p.s_m).heading_rad;
+            points.push(LinePoint {
+                s_m: p.s_m,
+                n_m: p.n_m + d * (p.heading_rad - centre).cos(),
+                x_m: p.x_m - d * sh,
+                y_m: p.y_m + d * ch,
+                heading_rad: p.heading_rad + dd.atan2(q),
+                curvature_per_m: cross / (rate2 * rate).max(1e-12),
+                distance_m: distance,
+            });
+        }
+        LineProfile {
+            name: self.name.clone(),
+            spacing_m: self.spacing_m,
+            points,
+        }
+    }
+
     /// The centre line of a track.
     pub fn centre(track: &Track, spacing_m: f64) -> LineProfile {
         Self::along("centre line", track, spacing_m, &|_| (0.0, 0.0, 0.0))

@@ -71,7 +71,8 @@ pub const RELAXATION_SPEED_FLOOR_MS: f64 = 0.3;
 pub const MAX_RELAXATION_RATE_PER_S: f64 = 200.0;
 
 /// ABS modulator state of one wheel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum AbsMode {
     #[default]
     Apply,
@@ -80,7 +81,7 @@ pub enum AbsMode {
 }
 
 /// Discrete states held between controller samples (ECU and driver outputs).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Held {
     /// Gear engaged in the box now (0 during a shift).
     pub gear: i8,

@@ -30,14 +30,16 @@ use crate::line::LineProfile;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnvelopeUse {
     pub lateral: f64,
-    pub longitudinal: f64,
+    pub traction: f64,
+    pub braking: f64,
 }
 
 impl EnvelopeUse {
     /// The whole envelope: the QSS bound.
     pub const FULL: EnvelopeUse = EnvelopeUse {
         lateral: 1.0,
-        longitudinal: 1.0,
+        traction: 1.0,
+        braking: 1.0,
     };
 }
 
@@ -127,11 +129,11 @@ pub fn profile(
     let accel = |v: f64, k: f64, braking: bool| {
         let ay_max = envelope.lateral_at(v) * use_.lateral;
         let lim = if braking {
-            envelope.braking_at(v)
+            envelope.braking_at(v) * use_.braking
         } else {
-            envelope.traction_at(v)
+            envelope.traction_at(v) * use_.traction
         };
-        lim * use_.longitudinal * ellipse(v * v * k, ay_max)
+        lim * ellipse(v * v * k, ay_max)
     };
     let mut v = v_corner.clone();
     match ends {

@@ -179,6 +179,9 @@ pub struct SimResult {
     pub trace: Vec<TraceRow>,
     /// Crossings of the track's timing lines, in order (those reached).
     pub splits: Vec<Split>,
+    /// The state after the last step (just past C when C was reached): where a
+    /// following section starts.
+    pub end: RunState,
 }
 
 /// Thresholds of the spin check (c5).
@@ -190,8 +193,9 @@ pub const OFF_TRACK_ABORT_M: f64 = 2.0;
 pub const TYRE_HALF_WIDTH_M: f64 = 0.1;
 
 /// Shift controller phases.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Shift {
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "phase", rename_all = "snake_case")]
+pub enum Shift {
     Idle,
     /// Clutch opening and lever moving; `to` engages at the end.
     Change {
@@ -205,11 +209,70 @@ enum Shift {
     },
 }
 
+/// The whole state of a run between two steps: what a chained section starts
+/// from where the previous one ended (world coordinates; the step count keeps
+/// the controllers' sampling grid and the clock `t = step × dt` continuous).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    #[serde(with = "state_vector")]
+    pub state: StateVector,
+    pub held: Held,
+    pub shift: Shift,
+    /// Steps since the start of the first run of the chain.
+    pub step: u64,
+    /// The step the state was integrated with [s]; a resumed run must use it.
+    pub dt_s: f64,
+}
+
+/// The state vector as a JSON array of its 46 numbers.
+mod state_vector {
+    use super::{StateVector, N_STATES};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &StateVector, s: S) -> Result<S::Ok, S::Error> {
+        v.as_slice().serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<StateVector, D::Error> {
+        let v: Vec<f64> = Vec::deserialize(d)?;
+        if v.len() != N_STATES || v.iter().any(|x| !x.is_finite()) {
+            return Err(serde::de::Error::custom(format!(
+                "a state vector is {N_STATES} finite numbers, got {} values",
+                v.len()
+            )));
+        }
+        let mut out = [0.0; N_STATES];
+        out.copy_from_slice(&v);
+        Ok(out)
+    }
+}
+
+/// Where a run starts.
+#[derive(Debug, Clone, Copy)]
+pub enum Start<'a> {
+    /// Rolling straight at A in driving equilibrium (the paper's start).
+    Steady(&'a StartState),
+    /// Exactly where another run ended: a chained section.
+    Resume(&'a RunState),
+}
+
 /// Runs one manoeuvre from A until the CG crosses C (or a stop condition).
 pub fn simulate(
     vehicle: &Vehicle,
     track: &Track,
     start: &StartState,
+    driver: &mut dyn Driver,
+    config: &SimConfig,
+) -> Result<SimResult, SimError> {
+    simulate_from(vehicle, track, Start::Steady(start), driver, config)
+}
+
+/// Runs from `start` until the CG crosses C (or a stop condition). A resumed
+/// run's section time is measured from its start; its clock goes on.
+pub fn simulate_from(
+    vehicle: &Vehicle,
+    track: &Track,
+    start: Start,
     driver: &mut dyn Driver,
     config: &SimConfig,
 ) -> Result<SimResult, SimError> {
@@ -235,19 +298,42 @@ pub fn simulate(
     );
     let mu = env.road_friction;
     let n_gears = p.powertrain.overall_ratios.len() as i8;
-    if start.gear > n_gears {
-        return Err(SimError::InvalidStart(format!(
-            "start gear {} but the car has {} gears",
-            start.gear, n_gears
-        )));
-    }
-
-    // ---- initial state: on the line at A, offset Ay, heading along the track
-    let (x0, y0) = track.world_at(0.0, start.lateral_offset_m);
-    let heading0 = track.point_at(0.0).heading_rad + start.heading_offset_deg.to_radians();
-    let u0 = start.speed_kmh / 3.6;
-    let first = driver.inputs(0.0);
-    let (mut s, mut held) = initial_state(vehicle, (x0, y0, heading0), start, &first);
+    let (mut s, mut held, mut shift, step0) = match start {
+        Start::Steady(start) => {
+            if start.gear > n_gears {
+                return Err(SimError::InvalidStart(format!(
+                    "start gear {} but the car has {} gears",
+                    start.gear, n_gears
+                )));
+            }
+            // ---- initial state: on the line at A, offset Ay, heading along the track
+            let (x0, y0) = track.world_at(0.0, start.lateral_offset_m);
+            let heading0 = track.point_at(0.0).heading_rad + start.heading_offset_deg.to_radians();
+            let first = driver.inputs(0.0);
+            let (s, held) = initial_state(vehicle, (x0, y0, heading0), start, &first);
+            (s, held, Shift::Idle, 0)
+        }
+        Start::Resume(r) => {
+            if r.dt_s != dt {
+                return Err(SimError::InvalidStart(format!(
+                    "the state to resume was integrated with dt = {} s, not {dt} s",
+                    r.dt_s
+                )));
+            }
+            if r.held.gear > n_gears {
+                return Err(SimError::InvalidStart(format!(
+                    "gear {} but the car has {} gears",
+                    r.held.gear, n_gears
+                )));
+            }
+            (r.state, r.held, r.shift, r.step)
+        }
+    };
+    let u0 = match start {
+        Start::Steady(start) => start.speed_kmh / 3.6,
+        Start::Resume(_) => (s[ix::U] * s[ix::U] + s[ix::V] * s[ix::V]).sqrt(),
+    };
+    let t0 = step0 as f64 * dt;
 
     let (pos0, mut hint) = track.project_global(s[ix::X], s[ix::Y]);
     let mut tyre_hints = [hint; 4];
@@ -261,7 +347,6 @@ pub fn simulate(
     let period = p.brakes.controller_period_s;
     let steps_per_tick = ((period / dt).round() as u64).max(1);
 
-    let mut shift = Shift::Idle;
     let mut trace = Vec::new();
     let record_every = config
         .record_interval_s
@@ -272,8 +357,8 @@ pub fn simulate(
     let mut lock_time_s = 0.0;
     let mut off_track_worst = 0.0_f64;
     let mut off_track_at = 0.0;
-    let mut t = 0.0_f64;
-    let mut step: u64 = 0;
+    let mut t = t0;
+    let mut step: u64 = step0;
     let mut prev_s = pos0.s_m;
     let mut prev_n = pos0.n_m;
     let mut last_heading = pos0.heading_rad;
@@ -285,7 +370,7 @@ pub fn simulate(
     let mut stopped_in_wall = false;
     let mut worst_edge_seen = f64::NEG_INFINITY;
     let mut worst_edge_at = 0.0;
-    let max_steps = (time_cap / dt).ceil() as u64 + 1;
+    let max_steps = step0 + (time_cap / dt).ceil() as u64 + 1;
     let mut k1 = [0.0; N_STATES];
     let mut k2 = [0.0; N_STATES];
     let mut k3 = [0.0; N_STATES];
@@ -454,18 +539,18 @@ pub fn simulate(
             let f = (line - prev_s) / (pos.s_m - prev_s);
             splits.push(Split {
                 s_m: line,
-                time_s: t - dt + f * dt,
+                time_s: (t - dt + f * dt) - t0,
                 speed_kmh: (prev_speed + f * (speed - prev_speed)) * 3.6,
             });
         }
         if b_seen.is_none() && prev_s < point_b && pos.s_m >= point_b {
             let f = (point_b - prev_s) / (pos.s_m - prev_s);
-            b_seen = Some((t - dt + f * dt, prev_n + f * (pos.n_m - prev_n)));
+            b_seen = Some(((t - dt + f * dt) - t0, prev_n + f * (pos.n_m - prev_n)));
         }
         if prev_s < point_c && pos.s_m >= point_c {
             let f = (point_c - prev_s) / (pos.s_m - prev_s);
             crossed_c = Some((
-                t - dt + f * dt,
+                (t - dt + f * dt) - t0,
                 prev_speed + f * (speed - prev_speed),
                 prev_path + f * (s[ix::PATH] - prev_path),
                 prev_n + f * (pos.n_m - prev_n),
@@ -590,7 +675,7 @@ pub fn simulate(
             (
                 false,
                 Some(StopPoint {
-                    time_s: t,
+                    time_s: t - t0,
                     s_m: last_s,
                     n_m: prev_n,
                     speed_kmh: prev_speed * 3.6,
@@ -642,12 +727,19 @@ pub fn simulate(
         min_edge_clearance_at_m: worst_edge_at,
         feasible: violations.is_empty(),
         violations,
-        steps: step,
+        steps: step - step0,
     };
     Ok(SimResult {
         summary,
         trace,
         splits,
+        end: RunState {
+            state: s,
+            held,
+            shift,
+            step,
+            dt_s: dt,
+        },
     })
 }
 

@@ -174,6 +174,74 @@ impl PeriodicSpline {
     }
 }
 
+/// A natural cubic spline through points `(xᵢ, yᵢ)` (x increasing): C²,
+/// zero curvature at both ends, constant beyond them (the end value).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NaturalSpline {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    /// Second derivatives at the points.
+    m: Vec<f64>,
+}
+
+impl NaturalSpline {
+    /// `None` unless there are at least two points with strictly increasing,
+    /// finite x and finite y.
+    pub fn through(points: &[(f64, f64)]) -> Option<NaturalSpline> {
+        let n = points.len();
+        if n < 2
+            || points.iter().any(|p| !(p.0.is_finite() && p.1.is_finite()))
+            || points.windows(2).any(|w| w[1].0 <= w[0].0)
+        {
+            return None;
+        }
+        let x: Vec<f64> = points.iter().map(|p| p.0).collect();
+        let y: Vec<f64> = points.iter().map(|p| p.1).collect();
+        let mut m = vec![0.0; n];
+        if n > 2 {
+            // The interior second derivatives: a tridiagonal system (natural ends m₀ = mₙ₋₁ = 0).
+            let k = n - 2;
+            let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
+            let mut b = DVector::<f64>::zeros(k);
+            for i in 1..n - 1 {
+                let (h0, h1) = (x[i] - x[i - 1], x[i + 1] - x[i]);
+                let r = i - 1;
+                a[(r, r)] = (h0 + h1) / 3.0;
+                if r > 0 {
+                    a[(r, r - 1)] = h0 / 6.0;
+                }
+                if r + 1 < k {
+                    a[(r, r + 1)] = h1 / 6.0;
+                }
+                b[r] = (y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0;
+            }
+            let sol = a.lu().solve(&b)?;
+            m[1..n - 1].copy_from_slice(sol.as_slice());
+        }
+        Some(NaturalSpline { x, y, m })
+    }
+
+    /// Value, first and second derivative at `t`.
+    pub fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let n = self.x.len();
+        if t <= self.x[0] {
+            return (self.y[0], 0.0, 0.0);
+        }
+        if t >= self.x[n - 1] {
+            return (self.y[n - 1], 0.0, 0.0);
+        }
+        let i = self.x.partition_point(|&xi| xi <= t).clamp(1, n - 1) - 1;
+        let h = self.x[i + 1] - self.x[i];
+        let (a, b) = ((self.x[i + 1] - t) / h, (t - self.x[i]) / h);
+        let (m0, m1) = (self.m[i], self.m[i + 1]);
+        let (y0, y1) = (self.y[i], self.y[i + 1]);
+        let f = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+        let df = (y1 - y0) / h + ((1.0 - 3.0 * a * a) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
+        let ddf = a * m0 + b * m1;
+        (f, df, ddf)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -198,6 +266,20 @@ mod tests {
             dot += s.eval(x).0 * yi;
         }
         dot / y.iter().map(|v| v * v).sum::<f64>()
+    }
+
+    #[test]
+    fn a_natural_spline_passes_its_points_with_continuous_curvature() {
+        let pts = [(0.0, 0.0), (10.0, 1.0), (25.0, -0.5), (40.0, 0.0)];
+        let sp = NaturalSpline::through(&pts).unwrap();
+        for &(x, y) in &pts {
+            assert!((sp.eval(x).0 - y).abs() < 1e-12);
+        }
+        // Second derivative continuous across a knot, zero at the ends.
+        let (l, r) = (sp.eval(10.0 - 1e-7).2, sp.eval(10.0 + 1e-7).2);
+        assert!((l - r).abs() < 1e-5, "{l} {r}");
+        assert!(sp.eval(0.0).2.abs() < 1e-12 && sp.eval(40.0 - 1e-9).2.abs() < 1e-6);
+        assert!(NaturalSpline::through(&[(0.0, 1.0), (0.0, 2.0)]).is_none());
     }
 
     #[test]

@@ -94,6 +94,30 @@ pub struct LapArgs {
 
 #[derive(Subcommand)]
 pub enum LapAction {
+    /// Optimise every section of the lap in turn and chain them into one lap.
+    Optimize {
+        #[command(flatten)]
+        circuit: CircuitArgs,
+        /// The sections: `auto` (one per corner) or a CSV file of `# from_m,to_m`
+        /// rows covering the lap from the start line in order.
+        #[arg(long, default_value = "auto")]
+        sections: String,
+        /// NSGA-II population of each section.
+        #[arg(long, default_value_t = 30)]
+        population: usize,
+        /// Evaluations of each section (whole generations).
+        #[arg(long, default_value_t = 930)]
+        evaluations_per_section: u64,
+        /// Seed (section k is searched with seed + k).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Distance between the line's knots [m].
+        #[arg(long, default_value_t = 30.0)]
+        knot_spacing: f64,
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The quasi-steady-state lap time on the line: the bound to compare with.
     Qss {
         #[command(flatten)]
@@ -125,6 +149,55 @@ fn read(path: &Path) -> CliResult<String> {
 fn settings(path: &Option<PathBuf>) -> CliResult<CircuitSettings> {
     let (name, text) = read_or_default(path, defaults::CIRCUIT_SETTINGS_TOML, "circuit.toml")?;
     CircuitSettings::from_toml(&name, &text).input_err()
+}
+
+/// The texts a circuit run is made of, as a section problem's options take them.
+pub fn section_template(args: &CircuitArgs) -> CliResult<apex_problems::SectionOptions> {
+    let Some(track) = &args.track else {
+        return Err(anyhow!(
+            "--track FILE is required: a circuit in the racetrack-database format"
+        ))
+        .input_err();
+    };
+    let line_file = match args.line.as_deref() {
+        Some("centre") | Some("center") => None,
+        Some("raceline") => Some(
+            raceline_beside(track)
+                .ok_or_else(|| {
+                    anyhow!(
+                        "--line raceline: no {} beside {}",
+                        raceline_name(track),
+                        track.display()
+                    )
+                })
+                .input_err()?,
+        ),
+        Some(file) => Some(PathBuf::from(file)),
+        None => raceline_beside(track),
+    };
+    let text = |p: &Option<PathBuf>| p.as_ref().map(|p| read(p)).transpose();
+    Ok(apex_problems::SectionOptions {
+        track: None,
+        track_csv: Some(read(track)?),
+        track_name: track.file_stem().map(|s| s.to_string_lossy().to_string()),
+        line_name: line_file
+            .as_ref()
+            .and_then(|p| p.file_stem())
+            .map(|s| s.to_string_lossy().to_string()),
+        line: if line_file.is_some() {
+            "raceline"
+        } else {
+            "centre"
+        }
+        .into(),
+        line_csv: text(&line_file)?,
+        vehicle_toml: text(&args.vehicle)?,
+        driver_toml: text(&args.driver)?,
+        circuit_settings_toml: text(&args.circuit_settings)?,
+        road_friction: args.road_friction,
+        dt_s: args.dt,
+        ..Default::default()
+    })
 }
 
 /// Reads the circuit, its line, the car and the driver, and the car's envelope.
@@ -357,6 +430,28 @@ pub fn track(args: TrackArgs) -> CliResult {
 pub fn lap(args: LapArgs) -> CliResult {
     match (args.action, args.out) {
         (Some(LapAction::Qss { circuit, out }), _) => qss(&circuit, &out),
+        (
+            Some(LapAction::Optimize {
+                circuit,
+                sections,
+                population,
+                evaluations_per_section,
+                seed,
+                knot_spacing,
+                out,
+            }),
+            _,
+        ) => crate::lap_optimize::run(
+            &circuit,
+            &sections,
+            apex_problems::lap::LapSearch {
+                population,
+                evaluations_per_section,
+                seed,
+            },
+            knot_spacing,
+            &out,
+        ),
         (None, Some(out)) => lap_run(&args.circuit, &out),
         (None, None) => Err(anyhow!("--out DIR is required (or use `apex lap qss`)")).input_err(),
     }

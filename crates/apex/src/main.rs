@@ -14,6 +14,7 @@ mod circuit;
 mod cli_error;
 mod client;
 mod defaults;
+mod lap_optimize;
 mod optimize;
 mod output;
 mod problem;
@@ -73,7 +74,7 @@ enum Command {
     /// Surveyed circuits: `track show FILE` (length, widths, corners, track.svg).
     Track(circuit::TrackArgs),
     /// A flying lap of a circuit with the closed-loop driver, or `lap qss` (the QSS bound).
-    Lap(circuit::LapArgs),
+    Lap(Box<circuit::LapArgs>),
     /// Describe the optimisation problems.
     Problem {
         #[command(subcommand)]
@@ -89,7 +90,7 @@ fn main() {
         Command::Optimize(args) => optimize::run(args),
         Command::Problem { action } => problem::run(action),
         Command::Track(args) => circuit::track(args),
-        Command::Lap(args) => circuit::lap(args),
+        Command::Lap(args) => circuit::lap(*args),
         Command::Worker(args) => worker::run(args),
         Command::Token(args) => client::token(args),
         Command::Team(args) => client::team(args),

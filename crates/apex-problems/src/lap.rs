@@ -1,0 +1,464 @@
+//! The whole lap: its sections optimised one after another and chained into
+//! one continuous lap (the paper's closing claim: "Optimized passing of each
+//! section gives the best total lap").
+//!
+//! **Sections.** By default one per detected corner with half the straights
+//! either side ([`apex_sim::circuit::Circuit::sector_lines_m`]), the start
+//! line splitting the sector it falls in; a piece shorter than
+//! `min_section_m` is merged into its neighbour.
+//!
+//! **The chaining rule.** Sections are optimised in driving order. Section
+//! k starts from the whole vehicle and driver state in which the chosen
+//! solution of section k − 1 crossed its end (the first section starts on
+//! the line at the lap driver's target speed, as a flying lap does). From
+//! section k's final front the chosen solution is the feasible point with
+//! the least `t_k + T_{k+1}(v_k)`: its section time plus the time the next
+//! section's QSS target (the lap driver's shares of the envelope on the lap's
+//! line) takes from the exit speed `v_k` — a faster exit is worth what it
+//! saves downstream, not more. The last section takes the fastest point. The
+//! chained lap time is the sum of the section times, each from crossing its
+//! A to crossing its C; one run of the whole lap with the chosen solutions,
+//! switching at the section boundaries, reproduces it.
+//!
+//! The progress of a lap is a serialisable [`LapState`], so the same steps
+//! run locally (`apex lap optimize`) and as a service job.
+
+use apex_opt::{Individual, Problem};
+use apex_sim::circuit::SectionSpec;
+use apex_sim::closed_loop::{ClosedLoopFile, FollowerState, LineFollower};
+use apex_sim::driver::{Driver, DriverInputs, Observation, StartState};
+use apex_sim::lap::{ChainState, SectionSetup};
+use apex_sim::line::LineProfile;
+use apex_sim::qss::QssProfile;
+use apex_sim::{simulate, SimConfig, SimResult};
+use serde::{Deserialize, Serialize};
+
+use crate::section::{LapBasis, SectionOptions, SectionProblem};
+
+/// How a lap is split and searched.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LapSettings {
+    /// The sections as `[from_m, to_m]` windows in driving order, covering the
+    /// lap from the start line; `None`: one per corner.
+    pub sections: Option<Vec<[f64; 2]>>,
+    /// A detected piece shorter than this is merged into its neighbour [m].
+    pub min_section_m: f64,
+}
+
+impl Default for LapSettings {
+    fn default() -> Self {
+        LapSettings {
+            sections: None,
+            min_section_m: 100.0,
+        }
+    }
+}
+
+/// The sections of a lap: given, checked to cover the lap in order from the
+/// start line, or one per corner.
+pub fn lap_sections(basis: &LapBasis, settings: &LapSettings) -> Result<Vec<SectionSpec>, String> {
+    let l = basis.circuit.length_m();
+    let bounds: Vec<f64> = match &settings.sections {
+        Some(given) => {
+            if given.is_empty() {
+                return Err("sections: give at least one".into());
+            }
+            let mut b = vec![0.0];
+            for (i, w) in given.iter().enumerate() {
+                let expect = b[b.len() - 1];
+                if (w[0] - expect).abs() > 0.5 {
+                    return Err(format!(
+                        "sections[{i}]: starts at {} m, the previous one ends at {expect:.1} m (sections cover the lap from the start line, in order)",
+                        w[0]
+                    ));
+                }
+                if w[1] <= w[0] + 10.0 || !w[1].is_finite() {
+                    return Err(format!("sections[{i}]: at least 10 m long"));
+                }
+                b.push(w[1]);
+            }
+            let end = b[b.len() - 1];
+            if (end - l).abs() > 0.5 {
+                return Err(format!(
+                    "sections: the last ends at {end} m, the lap at {l:.1} m"
+                ));
+            }
+            *b.last_mut().expect("nonempty") = l;
+            b
+        }
+        None => {
+            let mut b = vec![0.0];
+            b.extend(basis.circuit.sector_lines_m());
+            b.push(l);
+            // Merge the shortest piece into its shorter neighbour until none is short.
+            while b.len() > 2 {
+                let (i, len) = (0..b.len() - 1)
+                    .map(|i| (i, b[i + 1] - b[i]))
+                    .min_by(|x, y| x.1.total_cmp(&y.1))
+                    .expect("at least one piece");
+                if len >= settings.min_section_m {
+                    break;
+                }
+                // The first piece joins the next, the last the previous, any other the
+                // shorter of its neighbours.
+                let into_previous =
+                    i + 2 == b.len() || (i > 0 && b[i] - b[i - 1] <= b[i + 2] - b[i + 1]);
+                let remove = if i == 0 {
+                    1
+                } else if into_previous {
+                    i
+                } else {
+                    i + 1
+                };
+                b.remove(remove);
+            }
+            b
+        }
+    };
+    Ok(bounds
+        .windows(2)
+        .map(|w| SectionSpec {
+            from_m: w[0],
+            to_m: w[1],
+            point_b_m: None,
+        })
+        .collect())
+}
+
+/// A finished section of a lap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChosenSection {
+    pub from_m: f64,
+    pub to_m: f64,
+    /// The chosen decision vector and its variables' names.
+    pub x: Vec<f64>,
+    pub names: Vec<String>,
+    pub time_s: f64,
+    pub exit_speed_kmh: f64,
+    /// The lap driver's own run of the section from the same start.
+    pub baseline_time_s: f64,
+    pub baseline_exit_speed_kmh: f64,
+    /// The QSS bound over the section (the lap's bound) and its exit speed.
+    pub qss_time_s: f64,
+    pub qss_exit_speed_kmh: f64,
+    /// The front the choice was made from: (w1, w2, time, exit speed).
+    pub front: Vec<[f64; 4]>,
+    /// Where the next section starts.
+    pub end: ChainState,
+}
+
+/// A lap's progress: its sections and those finished.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LapState {
+    pub sections: Vec<SectionSpec>,
+    pub done: Vec<ChosenSection>,
+}
+
+impl LapState {
+    pub fn new(sections: Vec<SectionSpec>) -> LapState {
+        LapState {
+            sections,
+            done: Vec::new(),
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        self.done.len() == self.sections.len()
+    }
+
+    /// The options of the next section's problem: the template's circuit,
+    /// car and search, this section's window and its start.
+    pub fn next_options(&self, template: &SectionOptions) -> Option<SectionOptions> {
+        let spec = self.sections.get(self.done.len())?;
+        Some(SectionOptions {
+            from_m: spec.from_m,
+            to_m: spec.to_m,
+            start: self.done.last().map(|c| c.end.clone()),
+            ..template.clone()
+        })
+    }
+
+    /// The chained lap time so far [s].
+    pub fn time_s(&self) -> f64 {
+        self.done.iter().map(|c| c.time_s).sum()
+    }
+
+    /// Records the section just optimised: chooses from its final front by the
+    /// chaining rule and re-runs the choice for its end state. `Err` if no
+    /// point of the front is feasible.
+    pub fn record(&mut self, problem: &SectionProblem, front: &[Individual]) -> Result<(), String> {
+        let next = self
+            .sections
+            .get(self.done.len() + 1)
+            .map(|spec| {
+                SectionSetup::new(
+                    &problem.basis().plan,
+                    spec,
+                    problem.options().knot_spacing_m,
+                )
+            })
+            .transpose()
+            .map_err(|e| e.to_string())?;
+        let i = choose(problem, front, next.as_ref()).ok_or_else(|| {
+            format!(
+                "section {:.0}–{:.0} m: no feasible point on the front",
+                problem.options().from_m,
+                problem.options().to_m
+            )
+        })?;
+        let chosen = &front[i];
+        let run = problem.run(&chosen.x, None)?;
+        let (time_s, end) = match (run.time_s, run.end) {
+            (Some(t), Some(e)) => (t, e),
+            _ => return Err("the chosen solution does not reach C when re-run".into()),
+        };
+        let (bt, bv) = problem.baseline_time_and_speed();
+        let bound = &problem.setup().bound;
+        let qss_exit = bound.points.last().map_or(f64::NAN, |p| p.speed_ms * 3.6);
+        self.done.push(ChosenSection {
+            from_m: problem.options().from_m,
+            to_m: problem.options().to_m,
+            x: chosen.x.clone(),
+            names: problem
+                .spec()
+                .variables
+                .iter()
+                .map(|v| v.name().to_string())
+                .collect(),
+            time_s,
+            exit_speed_kmh: run.result.summary.exit_speed_kmh.unwrap_or(f64::NAN),
+            baseline_time_s: bt,
+            baseline_exit_speed_kmh: bv,
+            qss_time_s: bound.time_s,
+            qss_exit_speed_kmh: qss_exit,
+            front: front
+                .iter()
+                .filter(|f| f.evaluation.is_feasible())
+                .map(|f| {
+                    let e = &f.evaluation;
+                    [e.objectives[0], e.objectives[1], e.metrics[0], e.metrics[1]]
+                })
+                .collect(),
+            end,
+        });
+        Ok(())
+    }
+}
+
+/// The chaining rule (module doc): the index of the feasible front point with
+/// the least section time plus the next section's QSS time from its exit speed.
+pub fn choose(
+    problem: &SectionProblem,
+    front: &[Individual],
+    next: Option<&SectionSetup>,
+) -> Option<usize> {
+    let basis = problem.basis();
+    let downstream = |v_exit_kmh: f64| match next {
+        None => 0.0,
+        Some(setup) => {
+            let choice = setup.baseline_choice(&basis.driver);
+            match setup.candidate(&choice, 0.0, v_exit_kmh / 3.6, &basis.envelope) {
+                Ok((_, target)) => target.time_at(setup.track.point_c_m()),
+                Err(_) => f64::INFINITY,
+            }
+        }
+    };
+    front
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.evaluation.is_feasible())
+        .map(|(i, f)| {
+            let e = &f.evaluation;
+            (i, e.metrics[0] + downstream(e.metrics[1]))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+        .map(|(i, _)| i)
+}
+
+/// One driver for the whole lap: the chosen sections' drivers one after the
+/// other, each taking over the previous one's state at its boundary.
+struct SwitchingDriver<'a> {
+    sections: Vec<(f64, f64, LineFollower<'a>)>,
+    current: usize,
+}
+
+impl Driver for SwitchingDriver<'_> {
+    fn sample(&mut self, obs: &Observation) {
+        while self.current + 1 < self.sections.len() && obs.s_m >= self.sections[self.current].1 {
+            let state: FollowerState = self.sections[self.current].2.state();
+            self.current += 1;
+            self.sections[self.current].2.resume(&state);
+        }
+        let (from, _, d) = &mut self.sections[self.current];
+        let local = Observation {
+            s_m: obs.s_m - *from,
+            ..*obs
+        };
+        d.sample(&local);
+    }
+    fn inputs(&self, t_s: f64) -> DriverInputs {
+        self.sections[self.current].2.inputs(t_s)
+    }
+}
+
+/// The lines, targets and drivers of the chosen sections, rebuilt as their
+/// runs drove them.
+struct Rebuilt {
+    window: (f64, f64),
+    line: LineProfile,
+    target: QssProfile,
+    driver: ClosedLoopFile,
+    gear: i8,
+    entry_speed_ms: f64,
+}
+
+/// One run of the whole lap with the chosen solutions (trace every `record_s`).
+pub fn resimulate(
+    template: &SectionOptions,
+    basis: &LapBasis,
+    state: &LapState,
+    record_s: Option<f64>,
+) -> Result<SimResult, String> {
+    if !state.finished() {
+        return Err("the lap is not finished".into());
+    }
+    let mut rebuilt = Vec::new();
+    let mut start: Option<&ChainState> = None;
+    for (spec, chosen) in state.sections.iter().zip(&state.done) {
+        let options = SectionOptions {
+            from_m: spec.from_m,
+            to_m: spec.to_m,
+            start: start.cloned(),
+            envelope: Some(basis.envelope.clone()),
+            ..template.clone()
+        };
+        let problem = SectionProblem::with_basis(options, basis.clone())?;
+        let (choice, driver, _) = problem.decode(&chosen.x)?;
+        let setup = problem.setup();
+        let a = setup.line.at(0.0);
+        let (entry, offset, gear) = match start {
+            Some(c) => {
+                let s = &c.run.state;
+                use apex_sim::model::ix;
+                let v = (s[ix::U].powi(2) + s[ix::V].powi(2)).sqrt();
+                let (sh, ch) = a.heading_rad.sin_cos();
+                let e = -(s[ix::X] - a.x_m) * sh + (s[ix::Y] - a.y_m) * ch;
+                (v, e, c.run.held.gear)
+            }
+            None => {
+                let v = basis.plan.target.at(spec.from_m).0;
+                let g = basis
+                    .vehicle
+                    .gear_for_speed(v, driver.gears.upshift_rpm - driver.gears.hysteresis_rpm);
+                (v, 0.0, g)
+            }
+        };
+        let (line, target) = setup.candidate(&choice, offset, entry, &basis.envelope)?;
+        let window_of = setup.track.circuit().expect("a circuit section").clone();
+        rebuilt.push(Rebuilt {
+            window: (window_of.from_m, window_of.from_m + setup.track.point_c_m()),
+            line,
+            target,
+            driver,
+            gear,
+            entry_speed_ms: entry,
+        });
+        start = Some(&chosen.end);
+    }
+    let air = basis.plan.track.environment().air_density_kgm3();
+    let sections: Vec<(f64, f64, LineFollower)> = rebuilt
+        .iter()
+        .map(|r| {
+            (
+                r.window.0,
+                r.window.1,
+                LineFollower::new(
+                    &r.driver,
+                    &basis.vehicle,
+                    &basis.envelope,
+                    &r.line,
+                    &r.target,
+                    r.gear,
+                    air,
+                ),
+            )
+        })
+        .collect();
+    let first = &rebuilt[0];
+    let a = first.line.at(0.0);
+    let centre = basis.plan.track.point_at(0.0).heading_rad;
+    let start_state = StartState {
+        speed_kmh: first.entry_speed_ms * 3.6,
+        gear: first.gear,
+        lateral_offset_m: a.n_m,
+        heading_offset_deg: (a.heading_rad - centre).to_degrees().clamp(-45.0, 45.0),
+    };
+    let mut driver = SwitchingDriver {
+        sections,
+        current: 0,
+    };
+    let config = SimConfig {
+        dt_s: template.dt_s,
+        record_interval_s: record_s,
+        enforce_track: true,
+    };
+    simulate(
+        &basis.vehicle,
+        &basis.plan.track,
+        &start_state,
+        &mut driver,
+        &config,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// How each section is searched: NSGA-II with the paper's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LapSearch {
+    pub population: usize,
+    /// Evaluations per section (whole generations: the budget is met or just passed).
+    pub evaluations_per_section: u64,
+    /// Section k is searched with seed `seed + k`.
+    pub seed: u64,
+}
+
+/// Optimises a lap here, section after section ([`LapState`]), each search
+/// started from the lap driver's own choice and random points, evaluated in
+/// parallel. `progress` hears of each finished section (index, count).
+pub fn optimise_locally(
+    template: &SectionOptions,
+    basis: &LapBasis,
+    sections: Vec<SectionSpec>,
+    search: LapSearch,
+    mut progress: impl FnMut(&ChosenSection, usize, usize),
+) -> Result<(LapState, u64), String> {
+    let template = SectionOptions {
+        envelope: Some(basis.envelope.clone()),
+        ..template.clone()
+    };
+    let mut state = LapState::new(sections);
+    let mut evaluations = 0;
+    while let Some(options) = state.next_options(&template) {
+        let k = state.done.len();
+        let problem = SectionProblem::with_basis(options, basis.clone())?;
+        let optimiser = apex_opt::Nsga2::with_initial(
+            problem.spec().clone(),
+            apex_opt::Settings::gamultiobj(search.population),
+            search.seed.wrapping_add(k as u64),
+            vec![problem.baseline_x().to_vec()],
+        )
+        .map_err(|e| e.to_string())?;
+        let result = apex_opt::continue_run(
+            &problem,
+            optimiser,
+            apex_opt::Termination::Evaluations(search.evaluations_per_section),
+            |_| {},
+        )
+        .map_err(|e| e.to_string())?;
+        evaluations += result.evaluations;
+        state.record(&problem, &result.front)?;
+        progress(&state.done[k], k, state.sections.len());
+    }
+    Ok((state, evaluations))
+}
