@@ -413,13 +413,12 @@ pub fn resimulate(
     .map_err(|e| e.to_string())
 }
 
-/// How each section is searched: NSGA-II with the paper's settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How each section is searched: NSGA-II settings and budget, the same for
+/// every section; section k is searched with seed `seed + k`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct LapSearch {
-    pub population: usize,
-    /// Evaluations per section (whole generations: the budget is met or just passed).
-    pub evaluations_per_section: u64,
-    /// Section k is searched with seed `seed + k`.
+    pub settings: apex_opt::Settings,
+    pub termination: apex_opt::Termination,
     pub seed: u64,
 }
 
@@ -444,21 +443,120 @@ pub fn optimise_locally(
         let problem = SectionProblem::with_basis(options, basis.clone())?;
         let optimiser = apex_opt::Nsga2::with_initial(
             problem.spec().clone(),
-            apex_opt::Settings::gamultiobj(search.population),
+            search.settings.clone(),
             search.seed.wrapping_add(k as u64),
             vec![problem.baseline_x().to_vec()],
         )
         .map_err(|e| e.to_string())?;
-        let result = apex_opt::continue_run(
-            &problem,
-            optimiser,
-            apex_opt::Termination::Evaluations(search.evaluations_per_section),
-            |_| {},
-        )
-        .map_err(|e| e.to_string())?;
+        let result = apex_opt::continue_run(&problem, optimiser, search.termination, |_| {})
+            .map_err(|e| e.to_string())?;
         evaluations += result.evaluations;
         state.record(&problem, &result.front)?;
         progress(&state.done[k], k, state.sections.len());
     }
     Ok((state, evaluations))
+}
+
+/// One section in a [`LapReport`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SectionReport {
+    pub from_m: f64,
+    pub to_m: f64,
+    pub time_s: f64,
+    pub exit_speed_kmh: f64,
+    pub baseline_time_s: f64,
+    pub baseline_exit_speed_kmh: f64,
+    pub qss_time_s: f64,
+    pub qss_exit_speed_kmh: f64,
+    /// Time gained against the baseline [s] (positive: faster).
+    pub gain_s: f64,
+    pub front_size: usize,
+    /// The chosen decision vector by variable name.
+    pub decision: serde_json::Map<String, serde_json::Value>,
+}
+
+/// The result of a lap optimisation (`lap.json`, `GET /laps/{id}/result`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LapReport {
+    pub track: String,
+    pub line: String,
+    pub vehicle: String,
+    pub lap_length_m: f64,
+    /// The chained lap: the sum of the section times.
+    pub lap_time_s: f64,
+    /// The closed-loop driver's lap (`None` if it did not finish).
+    pub baseline_lap_time_s: Option<f64>,
+    /// The QSS bound on the driver's line (kept inside the edges).
+    pub qss_lap_time_s: f64,
+    /// One run of the whole lap with the chosen solutions.
+    pub resimulated_lap_time_s: Option<f64>,
+    pub resimulation_difference_s: Option<f64>,
+    pub gap_closed_percent: Option<f64>,
+    pub vs_qss_percent: f64,
+    pub feasible: bool,
+    pub violations: Vec<apex_sim::Violation>,
+    pub evaluations: u64,
+    pub seed: u64,
+    pub chaining_rule: String,
+    pub sections: Vec<SectionReport>,
+}
+
+/// The chaining rule in one sentence, for reports.
+pub const CHAINING_RULE: &str = "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest)";
+
+impl LapReport {
+    /// The report of a finished lap, its baseline lap time and its one-run
+    /// re-simulation.
+    pub fn new(
+        basis: &LapBasis,
+        state: &LapState,
+        baseline_lap_time_s: Option<f64>,
+        resimulated: &SimResult,
+        evaluations: u64,
+        seed: u64,
+    ) -> LapReport {
+        let lap = state.time_s();
+        let qss = basis.plan.qss_lap_time_s();
+        let resim = resimulated.summary.section_time_s;
+        LapReport {
+            track: basis.circuit.name().to_string(),
+            line: basis.reference.name().to_string(),
+            vehicle: basis.vehicle.params.name.clone(),
+            lap_length_m: basis.circuit.length_m(),
+            lap_time_s: lap,
+            baseline_lap_time_s,
+            qss_lap_time_s: qss,
+            resimulated_lap_time_s: resim,
+            resimulation_difference_s: resim.map(|t| t - lap),
+            gap_closed_percent: baseline_lap_time_s.map(|b| 100.0 * (b - lap) / (b - qss)),
+            vs_qss_percent: 100.0 * (lap / qss - 1.0),
+            feasible: resimulated.summary.feasible,
+            violations: resimulated.summary.violations.clone(),
+            evaluations,
+            seed,
+            chaining_rule: CHAINING_RULE.into(),
+            sections: state
+                .done
+                .iter()
+                .map(|c| SectionReport {
+                    from_m: c.from_m,
+                    to_m: c.to_m,
+                    time_s: c.time_s,
+                    exit_speed_kmh: c.exit_speed_kmh,
+                    baseline_time_s: c.baseline_time_s,
+                    baseline_exit_speed_kmh: c.baseline_exit_speed_kmh,
+                    qss_time_s: c.qss_time_s,
+                    qss_exit_speed_kmh: c.qss_exit_speed_kmh,
+                    gain_s: c.baseline_time_s - c.time_s,
+                    front_size: c.front.len(),
+                    decision: c
+                        .names
+                        .iter()
+                        .zip(&c.x)
+                        .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+                        .collect(),
+                })
+                .collect(),
+        }
+    }
 }

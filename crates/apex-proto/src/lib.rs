@@ -143,6 +143,85 @@ pub struct JobSubmission {
     pub algorithm: AlgorithmSpec,
 }
 
+/// How a lap is split (see `apex_problems::lap::LapSettings`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct LapSplit {
+    /// `[from_m, to_m]` windows covering the lap from the start line in
+    /// order; absent: one section per corner.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sections: Option<Vec<[f64; 2]>>,
+    /// A detected piece shorter than this is merged into its neighbour [m]
+    /// (default 100).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_section_m: Option<f64>,
+}
+
+/// `POST /laps`: a whole lap optimised section by section, each section a
+/// job of the `section` problem whose options are `problem.options` with the
+/// section's window and start filled in. `algorithm` is each section's
+/// (its `evaluations`, or `generations`, per section; section k is seeded
+/// with `seed + k`).
+/// `{"name": "bh", "problem": {"name": "section", "options": {"track": "BrandsHatch"}},
+///   "algorithm": {"population": 30, "evaluations": 930, "seed": 1}}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LapSubmission {
+    pub name: String,
+    pub problem: ProblemRef,
+    #[serde(default)]
+    pub lap: LapSplit,
+    #[serde(default)]
+    pub algorithm: AlgorithmSpec,
+}
+
+/// One section of a lap as the API shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LapSectionView {
+    /// 1, 2, … in driving order.
+    pub number: usize,
+    pub from_m: f64,
+    pub to_m: f64,
+    /// `pending`, `running` (its job is the lap's current one) or `done`.
+    pub state: String,
+    /// The section's job, once it has one.
+    pub job_id: Option<Uuid>,
+    /// Done sections: the chosen solution against the lap driver's own run
+    /// from the same start and the QSS bound.
+    pub time_s: Option<f64>,
+    pub exit_speed_kmh: Option<f64>,
+    pub baseline_time_s: Option<f64>,
+    pub baseline_exit_speed_kmh: Option<f64>,
+    pub qss_time_s: Option<f64>,
+    pub gain_s: Option<f64>,
+}
+
+/// A lap as the API shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LapView {
+    pub id: Uuid,
+    pub team_id: Uuid,
+    pub name: String,
+    pub status: JobStatus,
+    pub track: String,
+    pub lap_length_m: f64,
+    pub sections: Vec<LapSectionView>,
+    /// The chained lap time of the sections done so far, and when all are
+    /// done the lap time [s].
+    pub chained_time_s: f64,
+    pub lap_time_s: Option<f64>,
+    /// The closed-loop driver's lap and the QSS bound [s].
+    pub baseline_lap_time_s: Option<f64>,
+    pub qss_lap_time_s: f64,
+    /// One run of the whole lap with the chosen solutions [s].
+    pub resimulated_lap_time_s: Option<f64>,
+    /// Share of the sections done, [0, 1].
+    pub progress: f64,
+    pub failure: Option<String>,
+    pub created_at_ms: i64,
+    pub updated_at_ms: i64,
+}
+
 /// A job as the API shows it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JobView {

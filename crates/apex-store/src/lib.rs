@@ -283,6 +283,57 @@ impl Store {
         dispatch!(self.close())
     }
 
+    // ---- laps ------------------------------------------------------------------
+
+    /// A new lap of `team`, queued at version 0.
+    pub async fn create_lap(&self, team: TeamId, lap: &NewLap, now: i64) -> Result<LapRecord> {
+        dispatch!(self.create_lap(team, lap, now))
+    }
+
+    /// A lap of `team` ([`StoreError::NotFound`] for another team's).
+    pub async fn get_lap(&self, team: TeamId, id: LapId) -> Result<LapRecord> {
+        dispatch!(self.load_lap(Some(team), id))
+    }
+
+    /// A lap of any team (the coordinator's driver).
+    pub async fn load_lap(&self, id: LapId) -> Result<LapRecord> {
+        dispatch!(self.load_lap(None, id))
+    }
+
+    /// A team's laps (every team's with `None`), oldest first.
+    pub async fn list_laps(&self, team: Option<TeamId>) -> Result<Vec<LapRecord>> {
+        dispatch!(self.list_laps(team))
+    }
+
+    /// The laps queued or running, oldest first.
+    pub async fn laps_to_drive(&self) -> Result<Vec<LapId>> {
+        dispatch!(self.laps_to_drive())
+    }
+
+    /// Writes a lap's status, state, result and failure if it is still at
+    /// `expected_version` (then bumps it); `false` if another writer came first.
+    pub async fn update_lap(
+        &self,
+        id: LapId,
+        expected_version: i64,
+        update: &LapUpdate,
+        now: i64,
+    ) -> Result<bool> {
+        dispatch!(self.update_lap(id, expected_version, update, now))
+    }
+
+    /// Moves a lap of `team` to `to` if [`JobStatus::can_become`] allows it
+    /// (bumping its version); the same status is no change.
+    pub async fn set_lap_status(
+        &self,
+        team: TeamId,
+        id: LapId,
+        to: JobStatus,
+        now: i64,
+    ) -> Result<LapRecord> {
+        dispatch!(self.set_lap_status(team, id, to, now))
+    }
+
     // ---- teams and tokens -------------------------------------------------
 
     /// A new team. [`StoreError::Conflict`] if the name is taken.

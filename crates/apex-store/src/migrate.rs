@@ -41,6 +41,11 @@ pub(crate) const SQLITE: Embedded = &[
         "tenancy",
         include_str!("../../../migrations/sqlite/0005_tenancy.sql"),
     ),
+    (
+        6,
+        "laps",
+        include_str!("../../../migrations/sqlite/0006_laps.sql"),
+    ),
 ];
 
 pub(crate) const POSTGRES: Embedded = &[
@@ -73,6 +78,11 @@ pub(crate) const POSTGRES: Embedded = &[
         6,
         "tenancy",
         include_str!("../../../migrations/postgres/0006_tenancy.sql"),
+    ),
+    (
+        7,
+        "laps",
+        include_str!("../../../migrations/postgres/0007_laps.sql"),
     ),
 ];
 

@@ -23,6 +23,8 @@ pub(crate) struct PgStore {
 
 type Tx = Transaction<'static, Postgres>;
 
+mod laps;
+
 const JOB_COLUMNS: &str = "id, team_id, name, problem, problem_spec, problem_hash, algorithm, \
      seed, budget, status, generation, evaluations, cache_hits, hypervolume, best_objectives, \
      version, failure_reason, created_at, updated_at";

@@ -28,6 +28,8 @@ pub(crate) struct SqliteStore {
 
 type Tx = Transaction<'static, Sqlite>;
 
+mod laps;
+
 fn id<T: From<Uuid>>(column: &str, text: &str) -> Result<T> {
     Uuid::parse_str(text)
         .map(T::from)

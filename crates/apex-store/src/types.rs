@@ -64,6 +64,10 @@ id_type!(
     /// A registered worker process.
     WorkerId
 );
+id_type!(
+    /// A lap optimised section by section (each section a job).
+    LapId
+);
 
 macro_rules! text_enum {
     ($(#[$doc:meta])* $name:ident { $($(#[$vdoc:meta])* $variant:ident = $text:literal),+ $(,)? }) => {
@@ -745,4 +749,38 @@ pub struct Metrics {
     pub workers_alive: u64,
     /// Results accepted from workers, ever.
     pub evaluations_total: u64,
+}
+
+/// A lap to store: what was submitted and checked, and its first state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewLap {
+    pub name: String,
+    pub spec: Value,
+    pub state: Value,
+}
+
+/// A lap as stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LapRecord {
+    pub id: LapId,
+    pub team_id: TeamId,
+    pub name: String,
+    pub status: JobStatus,
+    pub spec: Value,
+    pub state: Value,
+    pub result: Option<Value>,
+    /// Bumped by every [`crate::Store::update_lap`]: the compare-and-swap token.
+    pub version: i64,
+    pub failure_reason: Option<String>,
+    pub created_at: i64,
+    pub updated_at: i64,
+}
+
+/// A change of a lap, applied only if it is still at the version read.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LapUpdate {
+    pub status: JobStatus,
+    pub state: Value,
+    pub result: Option<Value>,
+    pub failure_reason: Option<String>,
 }

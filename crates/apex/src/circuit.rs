@@ -444,7 +444,7 @@ pub fn lap(args: LapArgs) -> CliResult {
         ) => crate::lap_optimize::run(
             &circuit,
             &sections,
-            apex_problems::lap::LapSearch {
+            crate::lap_optimize::Budget {
                 population,
                 evaluations_per_section,
                 seed,

@@ -7,7 +7,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::anyhow;
-use apex_problems::lap::{lap_sections, optimise_locally, resimulate, LapSearch, LapSettings};
+use apex_opt::{Settings, Termination};
+use apex_problems::lap::{
+    lap_sections, optimise_locally, resimulate, LapReport, LapSearch, LapSettings,
+};
 use apex_problems::section::LapBasis;
 use apex_sim::lap::drive_lap;
 use serde_json::json;
@@ -47,27 +50,39 @@ fn sections_setting(arg: &str) -> CliResult<LapSettings> {
     })
 }
 
+/// `--population`, `--evaluations-per-section`, `--seed`.
+pub struct Budget {
+    pub population: usize,
+    pub evaluations_per_section: u64,
+    pub seed: u64,
+}
+
 pub fn run(
     args: &CircuitArgs,
     sections_arg: &str,
-    search: LapSearch,
+    budget: Budget,
     knot_spacing_m: f64,
     out: &Path,
 ) -> CliResult {
-    if !(4..=10_000).contains(&search.population) {
+    if !(4..=10_000).contains(&budget.population) {
         return Err(anyhow!(
             "--population {}: must be a whole number in [4, 10000]",
-            search.population
+            budget.population
         ))
         .input_err();
     }
-    if !(search.population as u64..=10_000_000).contains(&search.evaluations_per_section) {
+    if !(budget.population as u64..=10_000_000).contains(&budget.evaluations_per_section) {
         return Err(anyhow!(
             "--evaluations-per-section {}: must lie in [population, 10 000 000]",
-            search.evaluations_per_section
+            budget.evaluations_per_section
         ))
         .input_err();
     }
+    let search = LapSearch {
+        settings: Settings::gamultiobj(budget.population),
+        termination: Termination::Evaluations(budget.evaluations_per_section),
+        seed: budget.seed,
+    };
     let started = Instant::now();
     // The envelope is read from the cache (or measured) once, with the checks of `apex lap`.
     let loaded = load(args)?;
@@ -97,7 +112,7 @@ pub fn run(
         sections.len(),
         base_t.map_or("did not finish".into(), |t| format!("{t:.3} s")),
         sections.len(),
-        search.evaluations_per_section
+        budget.evaluations_per_section
     );
     let (state, evaluations) = optimise_locally(&template, &basis, sections, search, |c, k, n| {
         println!(
@@ -117,58 +132,16 @@ pub fn run(
     let resim = resimulate(&template, &basis, &state, Some(0.01))
         .map_err(|e| anyhow!(e))
         .runtime_err()?;
-    let lap_t = state.time_s();
-    let resim_t = resim.summary.section_time_s;
-    let feasible = resim.summary.feasible;
+    let report = LapReport::new(&basis, &state, base_t, &resim, evaluations, budget.seed);
     let wall_s = started.elapsed().as_secs_f64();
-    let sections_json: Vec<serde_json::Value> = state
-        .done
-        .iter()
-        .map(|c| {
-            let decision: serde_json::Map<String, serde_json::Value> = c
-                .names
-                .iter()
-                .zip(&c.x)
-                .map(|(n, v)| (n.clone(), json!(v)))
-                .collect();
-            json!({
-                "from_m": c.from_m,
-                "to_m": c.to_m,
-                "time_s": c.time_s,
-                "exit_speed_kmh": c.exit_speed_kmh,
-                "baseline_time_s": c.baseline_time_s,
-                "baseline_exit_speed_kmh": c.baseline_exit_speed_kmh,
-                "qss_time_s": c.qss_time_s,
-                "qss_exit_speed_kmh": c.qss_exit_speed_kmh,
-                "gain_s": c.baseline_time_s - c.time_s,
-                "front_size": c.front.len(),
-                "decision": decision,
-            })
-        })
-        .collect();
-    let lap = json!({
-        "track": basis.circuit.name(),
-        "line": basis.reference.name(),
-        "vehicle": basis.vehicle.params.name,
-        "lap_length_m": basis.circuit.length_m(),
-        "lap_time_s": lap_t,
-        "baseline_lap_time_s": base_t,
-        "qss_lap_time_s": qss_t,
-        "resimulated_lap_time_s": resim_t,
-        "resimulation_difference_s": resim_t.map(|t| t - lap_t),
-        "gap_closed_percent": base_t.map(|b| 100.0 * (b - lap_t) / (b - qss_t)),
-        "vs_qss_percent": 100.0 * (lap_t / qss_t - 1.0),
-        "feasible": feasible,
-        "violations": resim.summary.violations,
-        "evaluations": evaluations,
-        "population": search.population,
-        "evaluations_per_section": search.evaluations_per_section,
-        "seed": search.seed,
-        "knot_spacing_m": knot_spacing_m,
-        "chaining_rule": "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest)",
-        "wall_time_s": wall_s,
-        "sections": sections_json,
-    });
+    let mut lap = serde_json::to_value(&report).runtime_err()?;
+    lap["population"] = json!(budget.population);
+    lap["evaluations_per_section"] = json!(budget.evaluations_per_section);
+    lap["knot_spacing_m"] = json!(knot_spacing_m);
+    lap["wall_time_s"] = json!(wall_s);
+    let lap_t = report.lap_time_s;
+    let resim_t = report.resimulated_lap_time_s;
+    let feasible = report.feasible;
     create_dir(out)?;
     write(
         out,
@@ -195,16 +168,7 @@ pub fn run(
         "gain_map.svg",
         &figures::gain_map(&basis.plan.track, &gains).runtime_err()?,
     )?;
-    let base_trace = drive_lap(
-        &basis.plan,
-        &basis.vehicle,
-        &basis.envelope,
-        &basis.driver,
-        &loaded.config,
-    )
-    .runtime_err()?
-    .result
-    .trace;
+    let base_trace = baseline.result.trace;
     let runs = [
         figures::Run {
             label: "baseline",

@@ -9,6 +9,7 @@
 mod advance;
 mod handout;
 mod jobs;
+mod laps;
 mod leases;
 mod misc;
 mod tenancy;
