@@ -491,3 +491,163 @@ fn a_killed_worker_loses_its_lease_and_another_worker_finishes_the_job() {
     assert!(second.terminate(Duration::from_secs(20)).success());
     let _ = serve.terminate(Duration::from_secs(20));
 }
+
+fn lap_show(url: &str, token: &str, id: &str) -> serde_json::Value {
+    serde_json::from_str(&ok(apex(url, token, &["lap", "show", id, "--json"]))).unwrap()
+}
+
+/// Waits until `done` holds for the lap as `apex lap show --json` prints it.
+fn wait_lap(
+    url: &str,
+    token: &str,
+    id: &str,
+    limit: Duration,
+    done: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let start = Instant::now();
+    loop {
+        let v = lap_show(url, token, id);
+        assert_ne!(v["status"], "failed", "{v}");
+        if done(&v) {
+            return v;
+        }
+        assert!(start.elapsed() < limit, "lap not there in {limit:?}: {v}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn a_lap_from_the_command_line_survives_a_coordinator_kill_and_matches_a_local_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut serve, url) = start_coordinator(dir.path(), "5000");
+    let submitter = last_line(&ok(apex(
+        &url,
+        ADMIN,
+        &["token", "create", "--team", "laps", "--role", "submitter"],
+    )));
+    let worker_token = last_line(&ok(apex(
+        &url,
+        ADMIN,
+        &["token", "create", "--team", "laps", "--role", "worker"],
+    )));
+    let lap_file = dir.path().join("lap.json");
+    std::fs::write(
+        &lap_file,
+        r#"{"name": "nori", "problem": {"name": "section", "options": {"track": "Norisring", "knot_spacing_m": 150}},
+            "lap": {"sections": [[0, 800], [800, 1500], [1500, 2294.43]]},
+            "algorithm": {"population": 8, "evaluations": 16, "seed": 3}}"#,
+    )
+    .unwrap();
+    // A bad lap file is refused before anything is sent.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"{"name": "x", "problem": {"name": "section"}, "laps": 1}"#,
+    )
+    .unwrap();
+    let o = apex(&url, &submitter, &["lap", "submit", bad.to_str().unwrap()]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("laps"));
+
+    let out = ok(apex(
+        &url,
+        &submitter,
+        &["lap", "submit", lap_file.to_str().unwrap()],
+    ));
+    assert!(out.contains("3 sections"), "{out}");
+    let id = last_line(&out);
+    assert!(uuid::Uuid::parse_str(&id).is_ok(), "{id}");
+    assert!(ok(apex(&url, &submitter, &["lap", "list"])).contains(&id));
+    assert!(ok(apex(&url, &submitter, &["lap", "pause", &id])).contains("paused"));
+    assert!(ok(apex(&url, &submitter, &["lap", "resume", &id])).contains("running"));
+
+    // The first section done, the coordinator is killed (SIGKILL) mid-lap.
+    let mut worker = spawn_worker(&url, &worker_token);
+    let mid = wait_lap(&url, &submitter, &id, Duration::from_secs(120), |v| {
+        v["sections"][0]["state"] == "done"
+    });
+    assert_ne!(
+        mid["status"], "completed",
+        "too quick to kill mid-lap: {mid}"
+    );
+    serve.0.as_mut().unwrap().kill().unwrap();
+    serve.0.as_mut().unwrap().wait().unwrap();
+    serve.0 = None;
+    worker.terminate(Duration::from_secs(30));
+
+    // Restarted on the same database, it carries the lap on to the end.
+    let (mut serve, url) = start_coordinator(dir.path(), "5000");
+    let mut worker = spawn_worker(&url, &worker_token);
+    let done = wait_lap(&url, &submitter, &id, Duration::from_secs(240), |v| {
+        v["status"] == "completed"
+    });
+    let table = ok(apex(&url, &submitter, &["lap", "show", &id]));
+    assert!(
+        table.contains("completed") && table.contains("QSS bound"),
+        "{table}"
+    );
+    let res = dir.path().join("service");
+    ok(apex(
+        &url,
+        &submitter,
+        &["lap", "result", &id, "--out", res.to_str().unwrap()],
+    ));
+    let service: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("lap.json")).unwrap()).unwrap();
+    assert_eq!(service["lap_time_s"], done["lap_time_s"]);
+    worker.terminate(Duration::from_secs(30));
+    serve.terminate(Duration::from_secs(30));
+
+    // The same lap run locally by `apex lap optimize`.
+    let sections = dir.path().join("sections.csv");
+    std::fs::write(&sections, "# from_m,to_m\n0,800\n800,1500\n1500,2294.43\n").unwrap();
+    let track = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../data/tracks/racetrack-database/Norisring.csv"
+    );
+    let local = dir.path().join("local");
+    let o = Command::new(env!("CARGO_BIN_EXE_apex"))
+        .args([
+            "lap",
+            "optimize",
+            "--track",
+            track,
+            "--sections",
+            sections.to_str().unwrap(),
+            "--population",
+            "8",
+            "--evaluations-per-section",
+            "16",
+            "--seed",
+            "3",
+            "--knot-spacing",
+            "150",
+            "--out",
+            local.to_str().unwrap(),
+        ])
+        .env("APEX_CACHE_DIR", dir.path().join("cache"))
+        .output()
+        .unwrap();
+    ok(o);
+    let local: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(local.join("lap.json")).unwrap()).unwrap();
+    assert_eq!(
+        service["lap_time_s"], local["lap_time_s"],
+        "the service's lap is the local run's"
+    );
+    assert_eq!(
+        service["resimulated_lap_time_s"],
+        local["resimulated_lap_time_s"]
+    );
+    for k in 0..3 {
+        assert_eq!(
+            service["sections"][k]["decision"], local["sections"][k]["decision"],
+            "section {k}"
+        );
+    }
+}

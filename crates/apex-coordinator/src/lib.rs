@@ -22,6 +22,7 @@ mod dispatch;
 pub mod driver;
 mod error;
 mod extract;
+pub mod laps;
 pub mod openapi;
 mod plots;
 mod routes;

@@ -212,6 +212,96 @@ pub const ROUTES: &[Route] = &[
         response: Response::Json("WorkerRegistered"),
     },
     Route {
+        method: "post",
+        path: "/api/v1/laps",
+        summary: "Submit a lap: the circuit split into sections, each an ordinary `section` job run one after another, the chosen solutions chained into one lap (docs/lap.md)",
+        roles: SUBMITTER,
+        request: Some("LapSubmission"),
+        status: 201,
+        response: Response::Json("LapView"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps",
+        summary: "List the team's laps, newest first",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::JsonList("LapView"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps/{id}",
+        summary: "One lap with its sections and progress",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::Json("LapView"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps/{id}/result",
+        summary: "A completed lap's report (the `lap.json` of `apex lap optimize`); not completed: 409",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::Json("LapReport"),
+    },
+    Route {
+        method: "post",
+        path: "/api/v1/laps/{id}/pause",
+        summary: "Pause a lap and its current section's job",
+        roles: SUBMITTER,
+        request: None,
+        status: 200,
+        response: Response::Json("LapView"),
+    },
+    Route {
+        method: "post",
+        path: "/api/v1/laps/{id}/resume",
+        summary: "Resume a paused lap",
+        roles: SUBMITTER,
+        request: None,
+        status: 200,
+        response: Response::Json("LapView"),
+    },
+    Route {
+        method: "post",
+        path: "/api/v1/laps/{id}/cancel",
+        summary: "Cancel a lap and its current section's job",
+        roles: SUBMITTER,
+        request: None,
+        status: 200,
+        response: Response::Json("LapView"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps/{id}/plots/map.svg",
+        summary: "The circuit with the lap's sections, coloured by the time each done section gained",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::Text("image/svg+xml"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps/{id}/plots/fronts.svg",
+        summary: "The final front of each done section, as SVG",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::Text("image/svg+xml"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/laps/{id}/plots/speed.svg",
+        summary: "A completed lap's speed against distance, with the baseline and the QSS bound; not completed: 409",
+        roles: VIEWER,
+        request: None,
+        status: 200,
+        response: Response::Text("image/svg+xml"),
+    },
+    Route {
         method: "get",
         path: "/api/v1/workers",
         summary: "The team's own workers, and the fleet-wide ones as anonymous capacity (the admin team sees all)",
@@ -524,6 +614,23 @@ fn samples() -> Vec<(&'static str, &'static str, Value)> {
         metrics: vec![1.0],
         failure: Some("why it is infeasible".into()),
     };
+    let lap_split = LapSplit {
+        sections: Some(vec![[0.0, 800.0], [800.0, 3908.0]]),
+        min_section_m: Some(100.0),
+    };
+    let lap_section = LapSectionView {
+        number: 1,
+        from_m: 0.0,
+        to_m: 800.0,
+        state: "done".into(),
+        job_id: Some(id),
+        time_s: Some(20.1),
+        exit_speed_kmh: Some(150.2),
+        baseline_time_s: Some(20.6),
+        baseline_exit_speed_kmh: Some(148.0),
+        qss_time_s: Some(19.9),
+        gain_s: Some(0.5),
+    };
     let v = |x: Result<Value, serde_json::Error>| x.unwrap_or(Value::Null);
     vec![
         ("JobSubmission", "`POST /jobs`; give generations or evaluations (neither: 50 generations)", v(serde_json::to_value(JobSubmission { name: "zdt1-demo".into(), problem: problem.clone(), algorithm: algorithm.clone() }))),
@@ -552,8 +659,55 @@ fn samples() -> Vec<(&'static str, &'static str, Value)> {
         ("TokenView", "a token without its secret", v(serde_json::to_value(TokenView { id, team: "team-a".into(), team_id: id, role: Role::Worker, label: "rack-1".into(), created_at_ms: 0, expires_at_ms: Some(0), last_used_at_ms: Some(0), revoked: false, revoked_at_ms: Some(0) }))),
         ("TeamView", "a team's fair-share weight, limits and usage (see docs/security.md)", v(serde_json::to_value(TeamView { id, name: "team-a".into(), fleet: false, limits: TeamLimits { weight: 1, max_active_jobs: 8, max_queued_evaluations: 1_000_000, max_stored_evaluations: 5_000_000, max_job_cost: 200_000_000 }, usage: TeamUsage { active_jobs: 1, queued_evaluations: 10100, stored_evaluations: 10100 } }))),
         ("TeamLimitsUpdate", "the fields to set: weight [1, 1000], max_active_jobs [1, 100000], max_queued_evaluations and max_stored_evaluations [1, 1e12], max_job_cost [1, 1e15]", v(serde_json::to_value(TeamLimitsUpdate { weight: Some(2), max_active_jobs: Some(4), max_queued_evaluations: Some(500_000), max_stored_evaluations: Some(2_000_000), max_job_cost: Some(100_000_000) }))),
+        ("LapSubmission", "`POST /laps`: `problem` is the `section` problem with its options (track, line, car, …) but no window; `algorithm` is each section's (section k seeded with seed + k)", v(serde_json::to_value(LapSubmission { name: "bh".into(), problem: ProblemRef { name: "section".into(), options: json!({"track": "BrandsHatch"}) }, lap: lap_split.clone(), algorithm: algorithm.clone() }))),
+        ("LapSplit", "how a lap is split: `sections` as `[from_m, to_m]` windows covering the lap in order (absent: one per corner), `min_section_m` (default 100)", v(serde_json::to_value(&lap_split))),
+        ("LapView", "a lap with its sections and progress", v(serde_json::to_value(LapView { id, team_id: id, name: "bh".into(), status: JobStatus::Running, track: "BrandsHatch".into(), lap_length_m: 3908.0, sections: vec![lap_section.clone()], chained_time_s: 20.1, lap_time_s: Some(124.5), baseline_lap_time_s: Some(127.1), qss_lap_time_s: 123.3, resimulated_lap_time_s: Some(124.5), progress: 0.25, failure: Some("reason".into()), created_at_ms: 0, updated_at_ms: 0 }))),
+        ("LapSectionView", "one section of a lap: state pending, running or done; a done one's time and exit speed against the baseline and QSS", v(serde_json::to_value(&lap_section))),
+        ("LapReport", "a finished lap (`lap.json`): chained, baseline, QSS and re-simulated lap times, feasibility, and per section the chosen decision by variable name", v(serde_json::to_value(lap_report()))),
         ("ProblemDetails", "an error (RFC 9457 problem details); a refused limit adds `limit`, `current`, `requested` and `maximum`", v(serde_json::to_value(ProblemDetails { kind: "/problems/limit-exceeded".into(), title: "Too many requests".into(), status: 429, detail: "max_active_jobs: the team uses 8, this asks for 1 more, the maximum is 8; nothing was stored".into(), limit: Some("max_active_jobs".into()), current: Some(8), requested: Some(1), maximum: Some(8) }))),
     ]
+}
+
+/// A lap report's sample (its types live in `apex_problems`).
+fn lap_report() -> apex_problems::lap::LapReport {
+    use apex_problems::lap::{LapReport, SectionReport};
+    let mut decision = Map::new();
+    decision.insert("offset_1_m".into(), json!(0.5));
+    LapReport {
+        track: "BrandsHatch".into(),
+        line: "centre".into(),
+        vehicle: "built-in".into(),
+        lap_length_m: 3908.0,
+        lap_time_s: 124.5,
+        baseline_lap_time_s: Some(127.1),
+        qss_lap_time_s: 123.3,
+        resimulated_lap_time_s: Some(124.5),
+        resimulation_difference_s: Some(0.0),
+        gap_closed_percent: Some(69.0),
+        vs_qss_percent: 1.0,
+        feasible: false,
+        violations: vec![apex_sim::Violation {
+            kind: apex_sim::ViolationKind::OffTrack,
+            detail: "why".into(),
+            amount: 0.1,
+        }],
+        evaluations: 12090,
+        seed: 1,
+        chaining_rule: apex_problems::lap::CHAINING_RULE.into(),
+        sections: vec![SectionReport {
+            from_m: 0.0,
+            to_m: 800.0,
+            time_s: 20.1,
+            exit_speed_kmh: 150.2,
+            baseline_time_s: 20.6,
+            baseline_exit_speed_kmh: 148.0,
+            qss_time_s: 19.9,
+            qss_exit_speed_kmh: 152.0,
+            gain_s: 0.5,
+            front_size: 12,
+            decision,
+        }],
+    }
 }
 
 /// A JSON Schema read off a sample value.

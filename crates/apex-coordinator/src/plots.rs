@@ -398,6 +398,19 @@ pub async fn solution_variables(
                 upper: v.upper,
             })
             .collect(),
+        BuiltProblem::Section(section) => section
+            .variable_table()
+            .into_iter()
+            .zip(&view.x)
+            .map(|(v, &value)| VariableRow {
+                name: v.name,
+                unit: v.unit.to_owned(),
+                value,
+                baseline: Some(v.baseline),
+                lower: v.lower,
+                upper: v.upper,
+            })
+            .collect(),
         BuiltProblem::Other(p) => p
             .spec()
             .variables

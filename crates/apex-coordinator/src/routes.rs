@@ -47,14 +47,24 @@ pub async fn submit_job(
     ApiJson(sub): ApiJson<JobSubmission>,
 ) -> ApiResult<(StatusCode, Json<JobView>)> {
     caller.require_submitter()?;
-    // Everything is checked (problem built, optimiser started) before
-    // anything is written. First what costs nothing, the estimated cost
-    // included, against the team's limits (the store checks them again in
-    // the transaction that writes the job); then the set-up, which for the
-    // corner runs a simulation: off the async threads, a few at once,
-    // bounded in time.
-    let checked = CheckedJob::check(&sub)?;
-    let team = state.store.team_record(caller.team).await?;
+    let job = create_job(&state, caller.team, &sub).await?;
+    Ok((StatusCode::CREATED, Json(view_of(&state, &job).await?)))
+}
+
+/// Checks and writes a job of `team`, started: the path of `POST /jobs`, and
+/// of a lap's sections. Everything is checked (problem built, optimiser
+/// started) before anything is written. First what costs nothing, the
+/// estimated cost included, against the team's limits (the store checks
+/// them again in the transaction that writes the job); then the set-up,
+/// which for the corner and a section runs a simulation: off the async
+/// threads, a few at once, bounded in time.
+pub(crate) async fn create_job(
+    state: &AppState,
+    team_id: TeamId,
+    sub: &JobSubmission,
+) -> ApiResult<Job> {
+    let checked = CheckedJob::check(sub)?;
+    let team = state.store.team_record(team_id).await?;
     team.limits.admit(
         &team.usage,
         checked.budget_evaluations,
@@ -70,11 +80,11 @@ pub async fn submit_job(
         state
             .driver
             .waiting
-            .take_for(caller.team, &valid.new_job.problem, valid.candidates.len());
+            .take_for(team_id, &valid.new_job.problem, valid.candidates.len());
     let (job, leases) = state
         .store
         .create_started_job(
-            caller.team,
+            team_id,
             &valid.new_job,
             &valid.candidates,
             waiting.handout(),
@@ -83,8 +93,7 @@ pub async fn submit_job(
         .await?;
     waiting.answer(leases);
     state.driver.work.notify_waiters();
-    let job = state.store.get_job(caller.team, job.id).await?;
-    Ok((StatusCode::CREATED, Json(view_of(&state, &job).await?)))
+    Ok(state.store.get_job(team_id, job.id).await?)
 }
 
 /// `?status=running,paused`.

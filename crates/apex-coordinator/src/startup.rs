@@ -99,6 +99,16 @@ pub fn router(state: AppState) -> Router {
             post(routes::create_token).get(routes::list_tokens),
         )
         .route("/tokens/{id}", axum::routing::delete(routes::revoke_token))
+        .route(
+            "/laps",
+            post(crate::laps::submit_lap).get(crate::laps::list_laps),
+        )
+        .route("/laps/{id}", get(crate::laps::get_lap))
+        .route("/laps/{id}/result", get(crate::laps::lap_result))
+        .route("/laps/{id}/pause", post(crate::laps::pause_lap))
+        .route("/laps/{id}/resume", post(crate::laps::resume_lap))
+        .route("/laps/{id}/cancel", post(crate::laps::cancel_lap))
+        .route("/laps/{id}/plots/{name}", get(crate::laps::lap_plot))
         .route("/teams", get(routes::list_teams))
         .route("/teams/{id}", patch(routes::update_team))
         .layer(axum::middleware::from_fn(run_to_completion));
@@ -228,6 +238,7 @@ impl Application {
             workers: Arc::new(Mutex::new(HashMap::new())),
             rate: Arc::new(Mutex::new(None)),
             figures: Default::default(),
+            laps: Arc::new(Notify::new()),
         };
         Ok(Application {
             port,
@@ -266,6 +277,11 @@ impl Application {
             state.config.driver_tick,
             state.shutdown.clone(),
         ));
+        let laps = tokio::spawn(crate::laps::run(
+            state.clone(),
+            crate::laps::TICK,
+            state.shutdown.clone(),
+        ));
         let store = state.store.clone();
         let tx = shutdown_tx.clone();
         // `axum::serve` backs off by itself when `accept` fails (e.g. out of
@@ -287,6 +303,9 @@ impl Application {
         let _ = shutdown_tx.send(true);
         if let Err(e) = driver.await {
             tracing::warn!(error = %e, "the driver task ended abnormally");
+        }
+        if let Err(e) = laps.await {
+            tracing::warn!(error = %e, "the lap driver task ended abnormally");
         }
         store.close().await;
         served.map_err(StartupError::Serve)

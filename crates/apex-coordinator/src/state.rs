@@ -49,4 +49,6 @@ pub struct AppState {
     pub streams: StreamSlots,
     /// CPU-bound set-ups of submissions, a few at once.
     pub setups: SetupSlots,
+    /// Wakes the lap driver (`laps.rs`).
+    pub laps: Arc<tokio::sync::Notify>,
 }

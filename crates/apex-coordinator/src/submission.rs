@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use apex_opt::{Nsga2, Problem, Settings, Termination};
-use apex_problems::{CornerOptions, CornerProblem, ProblemError};
+use apex_problems::{CornerOptions, CornerProblem, ProblemError, SectionOptions, SectionProblem};
 use apex_proto::{
     AlgorithmSpec, JobStatus, JobSubmission, JobView, Preset, ProblemRef, MAX_EVALUATIONS,
     MAX_POPULATION,
@@ -20,11 +20,12 @@ use crate::error::ApiError;
 /// Smallest population a job may ask for.
 pub const MIN_POPULATION: usize = 4;
 
-/// A built problem; the corner is kept as itself for the baseline and the
-/// time series.
+/// A built problem; the corner and a section are kept as themselves for the
+/// baseline and the time series.
 #[derive(Clone)]
 pub enum BuiltProblem {
     Corner(Arc<CornerProblem>),
+    Section(Arc<SectionProblem>),
     Other(Arc<dyn Problem>),
 }
 
@@ -32,7 +33,18 @@ impl BuiltProblem {
     pub fn problem(&self) -> &dyn Problem {
         match self {
             BuiltProblem::Corner(c) => c.as_ref(),
+            BuiltProblem::Section(s) => s.as_ref(),
             BuiltProblem::Other(p) => p.as_ref(),
+        }
+    }
+
+    /// The baseline's decision vector, where the problem has one: the first
+    /// generation starts from it, as a local run does.
+    pub fn baseline_x(&self) -> Option<Vec<f64>> {
+        match self {
+            BuiltProblem::Corner(c) => Some(c.baseline_x().to_vec()),
+            BuiltProblem::Section(s) => Some(s.baseline_x().to_vec()),
+            BuiltProblem::Other(_) => None,
         }
     }
 }
@@ -60,6 +72,19 @@ pub fn build_problem(problem: &ProblemRef) -> Result<BuiltProblem, ProblemError>
             reason,
         })?;
         return Ok(BuiltProblem::Corner(Arc::new(c)));
+    }
+    if problem
+        .name
+        .eq_ignore_ascii_case(apex_problems::section::NAME)
+    {
+        let invalid = |reason: String| ProblemError::InvalidOptions {
+            problem: problem.name.clone(),
+            reason,
+        };
+        let options: SectionOptions =
+            serde_json::from_value(problem.options.clone()).map_err(|e| invalid(e.to_string()))?;
+        let s = SectionProblem::new(options).map_err(invalid)?;
+        return Ok(BuiltProblem::Section(Arc::new(s)));
     }
     let p = apex_problems::build(&problem.name, &problem.options)?;
     Ok(BuiltProblem::Other(Arc::from(p)))
@@ -237,14 +262,9 @@ impl CheckedJob {
         let built = build_problem(&self.problem).map_err(problem_error)?;
         let problem = built.problem();
         let seed = self.algorithm.seed;
-        let optimiser = match &built {
-            BuiltProblem::Corner(c) => Nsga2::with_initial(
-                problem.spec().clone(),
-                self.settings,
-                seed,
-                vec![c.baseline_x().to_vec()],
-            ),
-            BuiltProblem::Other(_) => Nsga2::new(problem.spec().clone(), self.settings, seed),
+        let optimiser = match built.baseline_x() {
+            Some(x) => Nsga2::with_initial(problem.spec().clone(), self.settings, seed, vec![x]),
+            None => Nsga2::new(problem.spec().clone(), self.settings, seed),
         }
         .map_err(|e| ApiError::invalid("invalid-settings", e.to_string()))?;
         let state = serde_json::to_string(&optimiser).map_err(|e| ApiError::internal(&e))?;

@@ -23,6 +23,11 @@
 //! | GET | `/jobs/{id}/plots/hypervolume.svg` | → SVG: hypervolume and feasible share against generation | viewer+ |
 //! | GET | `/jobs/{id}/solutions/{candidate}/plots/track_map.svg`, `time_histories.svg`, `gg_diagram.svg` | → SVG: the solution re-simulated against the baseline (corner only) | viewer+ |
 //! | GET | `/jobs/{id}/solutions/{candidate}/variables` | → `Vec<`[`VariableRow`]`>` | viewer+ |
+//! | POST | `/laps` | [`LapSubmission`] → [`LapView`] (201) | submitter, admin |
+//! | GET | `/laps`, `/laps/{id}` | → `Vec<`[`LapView`]`>`, [`LapView`] | viewer+ |
+//! | GET | `/laps/{id}/result` | → the lap report (`apex_problems::lap::LapReport`, as `lap.json`); 409 until completed | viewer+ |
+//! | POST | `/laps/{id}/cancel`, `/pause`, `/resume` | → [`LapView`] (the current section's job follows) | submitter, admin |
+//! | GET | `/laps/{id}/plots/map.svg`, `fronts.svg`, `speed.svg` | → SVG: gain per section on the circuit, the sections' fronts, the finished lap's speed trace | viewer+ |
 //! | POST | `/workers` | [`WorkerRegistration`] → [`WorkerRegistered`] | worker |
 //! | POST | `/workers/{id}/lease` | [`LeaseRequest`] → [`LeaseGrant`] (200) or 204 after the wait | worker |
 //! | POST | `/workers/{id}/heartbeat` | [`Heartbeat`] → [`HeartbeatAck`] | worker |

@@ -294,6 +294,21 @@ impl TeamLimits {
         budget_evaluations: u64,
         estimated_cost: u64,
     ) -> Result<(), StoreError> {
+        self.admit_sections(usage, budget_evaluations, 1, estimated_cost)
+    }
+
+    /// Whether a lap of `sections` jobs run one after another, each of at
+    /// most `budget_evaluations` and `max_section_cost`, fits these limits
+    /// at `usage`: one job active and queued at a time, all of them stored.
+    /// Each section's job is admitted again when it is made.
+    pub fn admit_sections(
+        &self,
+        usage: &TeamUsage,
+        budget_evaluations: u64,
+        sections: u64,
+        max_section_cost: u64,
+    ) -> Result<(), StoreError> {
+        let estimated_cost = max_section_cost;
         let over = |limit: Limit, current: u64, requested: u64| {
             let maximum = self.of(limit);
             if current.saturating_add(requested) > maximum {
@@ -317,7 +332,7 @@ impl TeamLimits {
         over(
             Limit::StoredEvaluations,
             usage.stored_evaluations,
-            budget_evaluations,
+            budget_evaluations.saturating_mul(sections),
         )
     }
 

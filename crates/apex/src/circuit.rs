@@ -94,6 +94,8 @@ pub struct LapArgs {
 
 #[derive(Subcommand)]
 pub enum LapAction {
+    #[command(flatten)]
+    Service(crate::client::LapServiceAction),
     /// Optimise every section of the lap in turn and chain them into one lap.
     Optimize {
         #[command(flatten)]
@@ -430,6 +432,7 @@ pub fn track(args: TrackArgs) -> CliResult {
 pub fn lap(args: LapArgs) -> CliResult {
     match (args.action, args.out) {
         (Some(LapAction::Qss { circuit, out }), _) => qss(&circuit, &out),
+        (Some(LapAction::Service(action)), _) => crate::client::lap(action),
         (
             Some(LapAction::Optimize {
                 circuit,

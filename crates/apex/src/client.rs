@@ -1,5 +1,6 @@
 //! Client commands of a running coordinator: `apex token create|list|revoke`,
-//! `apex team list|set-limits` and `apex job submit|list|show|front|cancel|delete`.
+//! `apex team list|set-limits`, `apex job submit|list|show|front|cancel|delete`
+//! and `apex lap submit|list|show|result|pause|resume|cancel`.
 //!
 //! The coordinator's address and the bearer token come from `APEX_URL` and
 //! `APEX_TOKEN` (or `--url`/`--token`). A 4xx problem+json answer is printed as
@@ -13,8 +14,8 @@ use std::time::Duration;
 
 use anyhow::{anyhow, Context};
 use apex_proto::{
-    FrontView, JobStatus, JobSubmission, JobView, ProblemDetails, Role, TeamLimitsUpdate, TeamView,
-    TokenCreated, TokenRequest, TokenView,
+    FrontView, JobStatus, JobSubmission, JobView, LapSubmission, LapView, ProblemDetails, Role,
+    TeamLimitsUpdate, TeamView, TokenCreated, TokenRequest, TokenView,
 };
 use clap::{Args, Subcommand, ValueEnum};
 use serde::de::DeserializeOwned;
@@ -369,21 +370,7 @@ fn team_table(teams: &[TeamView]) -> String {
 pub fn job(args: JobArgs) -> CliResult {
     match args.action {
         JobAction::Submit { file } => {
-            let (origin, text) = if file.as_os_str() == "-" {
-                let mut s = String::new();
-                std::io::Read::read_to_string(&mut std::io::stdin(), &mut s)
-                    .context("reading the job from standard input")
-                    .input_err()?;
-                ("standard input".to_string(), s)
-            } else {
-                let s = std::fs::read_to_string(&file)
-                    .with_context(|| format!("reading {}", file.display()))
-                    .input_err()?;
-                (file.display().to_string(), s)
-            };
-            let submission: JobSubmission = serde_json::from_str(&text)
-                .with_context(|| format!("{origin}: not a valid job file"))
-                .input_err()?;
+            let submission: JobSubmission = read_json_file(&file, "job")?;
             let api = Api::new(&args.conn)?;
             let job: JobView = api.call(Method::Post, "/jobs", Some(&submission))?;
             println!(
@@ -458,6 +445,225 @@ pub fn job(args: JobArgs) -> CliResult {
             Ok(())
         }
     }
+}
+
+/// A JSON file (or `-`: standard input) read as `T`; a bad one is an input
+/// error naming where it came from.
+fn read_json_file<T: DeserializeOwned>(file: &std::path::Path, what: &str) -> CliResult<T> {
+    let (origin, text) = if file.as_os_str() == "-" {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut std::io::stdin(), &mut s)
+            .with_context(|| format!("reading the {what} from standard input"))
+            .input_err()?;
+        ("standard input".to_string(), s)
+    } else {
+        let s = std::fs::read_to_string(file)
+            .with_context(|| format!("reading {}", file.display()))
+            .input_err()?;
+        (file.display().to_string(), s)
+    };
+    serde_json::from_str(&text)
+        .with_context(|| format!("{origin}: not a valid {what} file"))
+        .input_err()
+}
+
+/// `apex lap submit|list|show|result|pause|resume|cancel`: laps on a coordinator.
+#[derive(Subcommand)]
+pub enum LapServiceAction {
+    /// Submit a lap to a coordinator (a JSON lap file, `apex_proto::LapSubmission`;
+    /// see docs/lap.md); prints the new lap id alone on the last line.
+    Submit {
+        #[command(flatten)]
+        conn: Connection,
+        /// Lap file, or `-` for standard input.
+        file: PathBuf,
+    },
+    /// List the team's laps on a coordinator.
+    List {
+        #[command(flatten)]
+        conn: Connection,
+        /// Print the JSON answer.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a lap on a coordinator: its sections, times and progress.
+    Show {
+        #[command(flatten)]
+        conn: Connection,
+        id: String,
+        /// Print the lap as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A completed lap's report (`lap.json`, as `apex lap optimize` writes it).
+    Result {
+        #[command(flatten)]
+        conn: Connection,
+        id: String,
+        /// Write `lap.json` into this folder instead of printing it.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Pause a lap (and its current section's job).
+    Pause {
+        #[command(flatten)]
+        conn: Connection,
+        id: String,
+    },
+    /// Resume a paused lap.
+    Resume {
+        #[command(flatten)]
+        conn: Connection,
+        id: String,
+    },
+    /// Cancel a lap (and its current section's job).
+    Cancel {
+        #[command(flatten)]
+        conn: Connection,
+        id: String,
+    },
+}
+
+pub fn lap(action: LapServiceAction) -> CliResult {
+    let act = |conn: &Connection, id: &str, verb: &str| -> CliResult {
+        let id = parse_uuid("lap", id)?;
+        let api = Api::new(conn)?;
+        let lap: LapView = api.call(Method::Post, &format!("/laps/{id}/{verb}"), None::<&()>)?;
+        println!("lap {}: {}", lap.id, status_name(lap.status));
+        Ok(())
+    };
+    match action {
+        LapServiceAction::Submit { conn, file } => {
+            let submission: LapSubmission = read_json_file(&file, "lap")?;
+            let api = Api::new(&conn)?;
+            let lap: LapView = api.call(Method::Post, "/laps", Some(&submission))?;
+            println!(
+                "submitted lap `{}` of {} ({} sections): {}",
+                lap.name,
+                lap.track,
+                lap.sections.len(),
+                status_name(lap.status)
+            );
+            println!("{}", lap.id);
+            Ok(())
+        }
+        LapServiceAction::List { conn, json } => {
+            let api = Api::new(&conn)?;
+            let laps: Vec<LapView> = api.call(Method::Get, "/laps", None::<&()>)?;
+            if json {
+                print_json(&laps)
+            } else {
+                print!("{}", lap_table(&laps));
+                Ok(())
+            }
+        }
+        LapServiceAction::Show { conn, id, json } => {
+            let id = parse_uuid("lap", &id)?;
+            let api = Api::new(&conn)?;
+            let lap: LapView = api.call(Method::Get, &format!("/laps/{id}"), None::<&()>)?;
+            if json {
+                print_json(&lap)
+            } else {
+                print!("{}", lap_details(&lap));
+                Ok(())
+            }
+        }
+        LapServiceAction::Result { conn, id, out } => {
+            let id = parse_uuid("lap", &id)?;
+            let api = Api::new(&conn)?;
+            let report: serde_json::Value =
+                api.call(Method::Get, &format!("/laps/{id}/result"), None::<&()>)?;
+            let text = serde_json::to_string_pretty(&report).runtime_err()?;
+            match out {
+                Some(dir) => {
+                    crate::output::create_dir(&dir)?;
+                    crate::output::write(&dir, "lap.json", &text)?;
+                    println!("wrote {}", dir.join("lap.json").display());
+                }
+                None => println!("{text}"),
+            }
+            Ok(())
+        }
+        LapServiceAction::Pause { conn, id } => act(&conn, &id, "pause"),
+        LapServiceAction::Resume { conn, id } => act(&conn, &id, "resume"),
+        LapServiceAction::Cancel { conn, id } => act(&conn, &id, "cancel"),
+    }
+}
+
+fn fmt_time(v: Option<f64>) -> String {
+    v.map(|t| format!("{t:.3}")).unwrap_or_else(|| "-".into())
+}
+
+fn lap_table(laps: &[LapView]) -> String {
+    let mut out = format!(
+        "{:<36}  {:<9}  {:>8}  {:>8}  {:>10}  {:>10}  {:>10}  NAME\n",
+        "ID", "STATUS", "PROGRESS", "SECTIONS", "LAP [s]", "BASE [s]", "QSS [s]"
+    );
+    for l in laps {
+        let done = l.sections.iter().filter(|s| s.state == "done").count();
+        let _ = writeln!(
+            out,
+            "{:<36}  {:<9}  {:>7.1}%  {:>8}  {:>10}  {:>10}  {:>10.3}  {} ({})",
+            l.id,
+            status_name(l.status),
+            100.0 * l.progress,
+            format!("{done}/{}", l.sections.len()),
+            fmt_time(l.lap_time_s),
+            fmt_time(l.baseline_lap_time_s),
+            l.qss_lap_time_s,
+            l.name,
+            l.track
+        );
+    }
+    out
+}
+
+fn lap_details(l: &LapView) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "id:          {}", l.id);
+    let _ = writeln!(out, "name:        {}", l.name);
+    let _ = writeln!(out, "status:      {}", status_name(l.status));
+    let _ = writeln!(out, "track:       {} ({:.1} m)", l.track, l.lap_length_m);
+    let _ = writeln!(out, "progress:    {:.1}%", 100.0 * l.progress);
+    let _ = writeln!(out, "chained:     {:.3} s", l.chained_time_s);
+    let _ = writeln!(out, "lap:         {} s", fmt_time(l.lap_time_s));
+    let _ = writeln!(out, "resimulated: {} s", fmt_time(l.resimulated_lap_time_s));
+    let _ = writeln!(out, "baseline:    {} s", fmt_time(l.baseline_lap_time_s));
+    let _ = writeln!(out, "QSS bound:   {:.3} s", l.qss_lap_time_s);
+    if let Some(f) = &l.failure {
+        let _ = writeln!(out, "failure:     {f}");
+    }
+    let _ = writeln!(
+        out,
+        "\n{:>3}  {:>8}  {:>8}  {:<7}  {:>8}  {:>8}  {:>8}  {:>7}  {:>9}",
+        "#",
+        "FROM [m]",
+        "TO [m]",
+        "STATE",
+        "TIME [s]",
+        "BASE [s]",
+        "QSS [s]",
+        "GAIN [s]",
+        "EXIT km/h"
+    );
+    for s in &l.sections {
+        let _ = writeln!(
+            out,
+            "{:>3}  {:>8.1}  {:>8.1}  {:<7}  {:>8}  {:>8}  {:>8}  {:>8}  {:>9}",
+            s.number,
+            s.from_m,
+            s.to_m,
+            s.state,
+            fmt_time(s.time_s),
+            fmt_time(s.baseline_time_s),
+            fmt_time(s.qss_time_s),
+            fmt_time(s.gain_s),
+            s.exit_speed_kmh
+                .map(|v| format!("{v:.1}"))
+                .unwrap_or_else(|| "-".into())
+        );
+    }
+    out
 }
 
 fn print_json<T: serde::Serialize>(v: &T) -> CliResult {

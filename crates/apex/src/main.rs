@@ -7,7 +7,7 @@
 //! (a local NSGA-II run), `problem show` (a problem's variables), `serve`
 //! (the HTTP coordinator), `up` (coordinator, workers and dashboard in one
 //! process), `worker` (evaluates for coordinators), and the
-//! clients `token create|list|revoke`, `team list|set-limits` and `job submit|list|show|front|cancel|delete`. Exit codes: 0 success, 2 bad input (a message names
+//! clients `token create|list|revoke`, `team list|set-limits` and `job submit|list|show|front|cancel|delete`, `lap submit|list|show|result|pause|resume|cancel`. Exit codes: 0 success, 2 bad input (a message names
 //! the file, field and problem), 1 anything else.
 
 mod circuit;
@@ -73,7 +73,7 @@ enum Command {
     Up(up::UpArgs),
     /// Surveyed circuits: `track show FILE` (length, widths, corners, track.svg).
     Track(circuit::TrackArgs),
-    /// A flying lap of a circuit with the closed-loop driver, or `lap qss` (the QSS bound).
+    /// A flying lap with the closed-loop driver; `lap qss` (the QSS bound), `lap optimize`, and laps on a coordinator.
     Lap(Box<circuit::LapArgs>),
     /// Describe the optimisation problems.
     Problem {

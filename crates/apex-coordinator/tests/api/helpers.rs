@@ -280,13 +280,18 @@ impl TestApp {
     }
 
     pub async fn register(&self, token: &str, name: &str) -> Uuid {
+        self.register_for(token, name, &["zdt1"]).await
+    }
+
+    /// A worker that serves `problems`.
+    pub async fn register_for(&self, token: &str, name: &str, problems: &[&str]) -> Uuid {
         let r = self
             .client
             .post(self.url("/workers"))
             .bearer_auth(token)
             .json(&WorkerRegistration {
                 name: name.into(),
-                problems: vec!["zdt1".into()],
+                problems: problems.iter().map(|p| (*p).to_owned()).collect(),
                 threads: 1,
             })
             .send()

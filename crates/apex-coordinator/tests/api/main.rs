@@ -4,6 +4,7 @@
 mod corner;
 mod helpers;
 mod input;
+mod laps;
 mod leases;
 mod openapi;
 mod plots;

@@ -26,7 +26,7 @@ async fn team_id(app: &TestApp, name: &str) -> Uuid {
         .expect("the team exists")
 }
 
-async fn set_limits(app: &TestApp, team: &str, limits: Value) -> reqwest::Response {
+pub(crate) async fn set_limits(app: &TestApp, team: &str, limits: Value) -> reqwest::Response {
     let id = team_id(app, team).await;
     app.client
         .patch(app.url(&format!("/teams/{id}")))
