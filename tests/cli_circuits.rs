@@ -289,3 +289,70 @@ fn an_unstable_step_is_refused_with_the_step_the_car_needs() {
         .iter()
         .any(|v| v["kind"] == "diverged"));
 }
+
+#[test]
+fn problem_show_section_prints_the_variables_of_that_section() {
+    let o = apex(&[
+        "problem",
+        "show",
+        "section",
+        "--json",
+        "--options",
+        r#"{"track": "Norisring", "from_m": 300, "to_m": 900, "knot_spacing_m": 60}"#,
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> = v["variables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["name"].as_str().unwrap())
+        .collect();
+    // Knots about every 60 m along the line through a 600 m window, then the
+    // envelope shares and the upshift speed.
+    let knots = names.iter().filter(|n| n.starts_with("offset_at_")).count();
+    assert!((8..=11).contains(&knots), "{names:?}");
+    assert!(
+        names.ends_with(&["lateral_use", "traction_use", "braking_use", "upshift_rpm"]),
+        "{names:?}"
+    );
+    assert!(v["baseline"]["section_time_s"].as_f64().unwrap() > 5.0);
+    for x in v["variables"].as_array().unwrap() {
+        let (lo, b, hi) = (
+            x["lower"].as_f64().unwrap(),
+            x["baseline"].as_f64().unwrap(),
+            x["upper"].as_f64().unwrap(),
+        );
+        assert!(lo <= b && b <= hi, "{x}");
+    }
+    // A longer window has more knots; bad options exit 2 naming the field.
+    let longer = apex(&[
+        "problem",
+        "show",
+        "section",
+        "--options",
+        r#"{"track": "Norisring", "from_m": 300, "to_m": 1500, "knot_spacing_m": 60}"#,
+    ]);
+    assert!(longer.status.success());
+    assert!(text(&longer.stdout).matches("offset_at_").count() > knots + 5);
+    for (options, field) in [
+        (None, "--options"),
+        (
+            Some(r#"{"track": "Norisring", "from_m": 300, "to_m": 90000}"#),
+            "to_m",
+        ),
+        (Some(r#"{"track": "Norisring", "knots": 3}"#), "knots"),
+    ] {
+        let mut args = vec!["problem", "show", "section"];
+        if let Some(o) = options {
+            args.extend(["--options", o]);
+        }
+        let o = apex(&args);
+        assert_eq!(o.status.code(), Some(2), "{field}");
+        assert!(
+            text(&o.stderr).contains(field),
+            "{field}: {}",
+            text(&o.stderr)
+        );
+    }
+}

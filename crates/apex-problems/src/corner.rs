@@ -96,7 +96,7 @@ impl Default for CornerOptions {
     }
 }
 
-/// One row of the variable table (`apex problem show corner`).
+/// One row of a problem's variable table (`apex problem show corner|section`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct VariableInfo {
     pub name: String,

@@ -386,16 +386,7 @@ impl LapBasis {
     }
 }
 
-/// One row of `apex problem show section`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct VariableInfo {
-    pub name: String,
-    pub unit: &'static str,
-    pub baseline: f64,
-    pub lower: f64,
-    pub upper: f64,
-    pub kind: &'static str,
-}
+pub use crate::corner::VariableInfo;
 
 /// The section problem, ready to evaluate.
 #[derive(Debug, Clone)]
