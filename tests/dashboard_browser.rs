@@ -599,6 +599,132 @@ async fn dashboard_in_headless_chromium() {
     assert_eq!(worker[2], "2", "threads: {worker}");
     b.screenshot("05-workers.png").await;
 
+    // A lap: the demo jobs paused so the lap has the workers, submitted from
+    // the form (a bad population is named before anything is sent).
+    for job in ["paper-corner", "zdt1-demo"] {
+        let jobs: Vec<apex_proto::JobView> = http
+            .get(format!("{base}/api/v1/jobs"))
+            .bearer_auth(&token)
+            .send()
+            .await
+            .expect("jobs")
+            .json()
+            .await
+            .expect("job list");
+        let j = jobs.iter().find(|j| j.name == job).expect("demo job");
+        let _ = http
+            .post(format!("{base}/api/v1/jobs/{}/pause", j.id))
+            .bearer_auth(&token)
+            .send()
+            .await;
+    }
+    b.click("a[data-testid='nav-laps']").await;
+    b.wait(
+        "the laps page",
+        "return document.querySelector('#lap-form') !== null",
+        Duration::from_secs(10),
+    )
+    .await;
+    b.type_into("#lap-population", "abc").await;
+    b.click("#lap-submit-button").await;
+    let detail = b
+        .wait(
+            "the form's own message",
+            "return document.querySelector('#lap-submit-error').textContent",
+            Duration::from_secs(10),
+        )
+        .await;
+    assert_eq!(
+        detail.as_str().unwrap_or_default(),
+        "population must be a whole number ≥ 4"
+    );
+    let lap_count = |http: reqwest::Client, token: String, base: String| async move {
+        let laps: Vec<apex_proto::LapView> = http
+            .get(format!("{base}/api/v1/laps"))
+            .bearer_auth(&token)
+            .send()
+            .await
+            .expect("laps")
+            .json()
+            .await
+            .expect("lap list");
+        laps.len()
+    };
+    assert_eq!(
+        lap_count(http.clone(), token.clone(), base.clone()).await,
+        0,
+        "nothing sent"
+    );
+    b.js("document.querySelector('#lap-track').value = 'Norisring'")
+        .await;
+    b.type_into("#lap-name", "nori").await;
+    b.type_into("#lap-population", "8").await;
+    b.type_into("#lap-evaluations", "16").await;
+    b.click("#lap-submit-button").await;
+    b.wait(
+        "the lap in the list",
+        "return document.querySelector('tr.lap-row a.lap-link') !== null",
+        Duration::from_secs(30),
+    )
+    .await;
+    b.screenshot("06-laps.png").await;
+    b.click("tr.lap-row a.lap-link").await;
+    let done = b
+        .wait(
+            "the lap completed with its speed trace",
+            "return document.querySelector('#lap-status').dataset.status === 'completed' \
+               && document.querySelector('#lap-speed').dataset.ready === 'true' \
+               ? document.querySelectorAll('tr.lap-section-row').length : null",
+            Duration::from_secs(120),
+        )
+        .await;
+    assert!(done.as_u64().unwrap_or(0) >= 2, "sections: {done}");
+    let cells = b
+        .js("return Array.from(document.querySelectorAll('tr.lap-section-row')).map(r => Array.from(r.cells).map(c => c.textContent))")
+        .await;
+    for row in cells.as_array().expect("rows") {
+        assert_eq!(row[3], "done", "{row}");
+        assert!(row[4].as_str().unwrap_or_default().ends_with(" s"), "{row}");
+    }
+    let map = b.js(&svg_stats("lap-map")).await;
+    assert!(map["texts"].to_string().contains("S1"), "{map}");
+    let speed = b.js(&svg_stats("lap-speed")).await;
+    assert!(speed["texts"].to_string().contains("QSS"), "{speed}");
+    let fronts = b.js(&svg_stats("lap-fronts")).await;
+    assert!(
+        fronts["circles"].as_u64().unwrap_or(0) > 0 || fronts["lines"].as_u64().unwrap_or(0) > 0,
+        "{fronts}"
+    );
+    assert!(b
+        .js("return document.querySelector('#lap-resimulated').textContent")
+        .await
+        .as_str()
+        .unwrap_or_default()
+        .ends_with(" s"));
+    b.screenshot("07-lap.png").await;
+    // A section opens its job: its front, and a point of it on the track.
+    b.click("tr.lap-section-row a.lap-section-link").await;
+    b.wait(
+        "the section's front",
+        "return document.querySelectorAll('#front-plot svg circle.hotspot').length",
+        Duration::from_secs(30),
+    )
+    .await;
+    b.click("#front-plot svg circle.hotspot").await;
+    let section_track = b
+        .wait(
+            "the section solution's track map",
+            &svg_stats("track-map-plot"),
+            Duration::from_secs(60),
+        )
+        .await;
+    assert!(
+        section_track["texts"].to_string().contains("baseline"),
+        "{section_track}"
+    );
+    b.js("window.scrollTo(0, 0)").await;
+    b.screenshot("08-section-solution.png").await;
+
     // Sign out: back to the form, and the token is gone from the tab.
     b.click("#sign-out").await;
     b.wait(
@@ -641,7 +767,12 @@ async fn dashboard_in_headless_chromium() {
         .json()
         .await
         .expect("job list");
-    let mut names: Vec<&str> = jobs.iter().map(|j| j.name.as_str()).collect();
+    // (The lap's sections are jobs of their own.)
+    let mut names: Vec<&str> = jobs
+        .iter()
+        .map(|j| j.name.as_str())
+        .filter(|n| !n.starts_with("nori · section"))
+        .collect();
     names.sort_unstable();
     assert_eq!(names, ["paper-corner", "zdt1-demo"], "no second demo");
     let corner = jobs
@@ -655,5 +786,5 @@ async fn dashboard_in_headless_chromium() {
     assert!(status.success(), "apex up exit status {status}");
     let elapsed = started.elapsed();
     eprintln!("browser test took {elapsed:?}");
-    assert!(elapsed < Duration::from_secs(110), "took {elapsed:?}");
+    assert!(elapsed < Duration::from_secs(240), "took {elapsed:?}");
 }

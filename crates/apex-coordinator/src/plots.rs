@@ -27,7 +27,7 @@ use crate::error::{ApiError, ApiResult};
 use crate::extract::parse_candidate;
 use crate::routes::{find_candidate, problem_of, team_job};
 use crate::state::AppState;
-use crate::submission::BuiltProblem;
+use crate::submission::{BuiltProblem, Simulation};
 
 /// Simulated traces at the resolution of the figures [s].
 const RECORD_INTERVAL_S: f64 = 0.01;
@@ -191,7 +191,8 @@ pub async fn front_svg(
     caller.require_viewer()?;
     let job = team_job(&state, &caller, &id).await?;
     let problem = problem_of(&state, &job).await?;
-    let corner = matches!(problem, BuiltProblem::Corner(_));
+    // The corner and a section share the paper's normalised objectives.
+    let corner = problem.simulation().is_some();
     let names = problem.problem().spec().objective_names.clone();
     let points: Vec<FrontPoint> = match state.store.front(caller.team, job.id).await? {
         Some(v) => serde_json::from_value(v)
@@ -256,22 +257,22 @@ enum SolutionFigure {
     GgDiagram,
 }
 
-/// The job's corner problem and the candidate's decision vector, or a clear
+/// The job's simulation and the candidate's decision vector, or a clear
 /// 4xx answer (another team's job or an unknown candidate: 404; a benchmark
 /// job: 422, it has nothing to simulate).
-async fn corner_solution(
+pub(crate) async fn simulated_solution(
     state: &AppState,
     caller: &Caller,
     id: &str,
     candidate: &str,
-) -> ApiResult<(JobId, Arc<apex_problems::CornerProblem>, u64, Vec<f64>)> {
+) -> ApiResult<(JobId, Simulation, u64, Vec<f64>)> {
     let job = team_job(state, caller, id).await?;
     let candidate = parse_candidate(candidate)?;
-    let BuiltProblem::Corner(corner) = problem_of(state, &job).await? else {
+    let Some(simulation) = problem_of(state, &job).await?.simulation() else {
         return Err(ApiError::invalid(
             "not-a-simulation",
             format!(
-                "job {} optimises `{}`, not the corner: it has no track map, time histories or gg-diagram",
+                "job {} optimises `{}`, not a drive on a track: it has no track map, time series, time histories or gg-diagram",
                 job.id, job.problem
             ),
         ));
@@ -282,7 +283,7 @@ async fn corner_solution(
             "the decision vector of candidate {candidate}"
         )));
     }
-    Ok((job.id, corner, candidate, view.x))
+    Ok((job.id, simulation, candidate, view.x))
 }
 
 async fn solution_svg(
@@ -293,19 +294,20 @@ async fn solution_svg(
     figure: SolutionFigure,
 ) -> ApiResult<Response> {
     caller.require_viewer()?;
-    let (job, corner, candidate, x) = corner_solution(&state, &caller, &id, &candidate).await?;
+    let (job, simulation, candidate, x) =
+        simulated_solution(&state, &caller, &id, &candidate).await?;
     let cache = state.figures.clone();
     let svg = blocking(move || {
         let simulate = |x: &[f64]| {
-            corner
-                .simulate(x, Some(RECORD_INTERVAL_S))
+            simulation
+                .run(x, RECORD_INTERVAL_S)
                 .map(Arc::new)
                 .map_err(|e| ApiError::invalid("simulation-failed", e))
         };
         let base = match cache.baseline(job) {
             Some(b) => b,
             None => {
-                let b = simulate(corner.baseline_x())?;
+                let b = simulate(simulation.baseline_x())?;
                 cache.keep_baseline(job, b.clone());
                 b
             }
@@ -332,7 +334,7 @@ async fn solution_svg(
             },
         ];
         match figure {
-            SolutionFigure::TrackMap => apex_figures::track_map(&corner.scenario().track, &runs),
+            SolutionFigure::TrackMap => apex_figures::track_map(simulation.track(), &runs),
             SolutionFigure::TimeHistories => apex_figures::time_histories(&runs),
             SolutionFigure::GgDiagram => apex_figures::gg_diagram(&runs),
         }

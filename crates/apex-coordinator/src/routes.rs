@@ -335,23 +335,11 @@ pub async fn job_timeseries(
     Path((id, candidate)): Path<(String, String)>,
 ) -> ApiResult<Response> {
     caller.require_viewer()?;
-    let job = team_job(&state, &caller, &id).await?;
-    let candidate = parse_candidate(&candidate)?;
-    let view = find_candidate(&state, &job, candidate).await?;
-    if view.x.is_empty() {
-        return Err(ApiError::not_found(&format!(
-            "the decision vector of candidate {candidate}"
-        )));
-    }
-    let BuiltProblem::Corner(corner) = problem_of(&state, &job).await? else {
-        return Err(ApiError::invalid(
-            "not-a-simulation",
-            format!("job {} is not a corner job: it has no time series", job.id),
-        ));
-    };
+    let (_, simulation, _, x) =
+        crate::plots::simulated_solution(&state, &caller, &id, &candidate).await?;
     let csv = tokio::task::spawn_blocking(move || {
-        corner
-            .simulate(&view.x, Some(0.01))
+        simulation
+            .run(&x, 0.01)
             .map(|r| apex_sim::timeseries_csv(&r.trace))
     })
     .await

@@ -38,13 +38,52 @@ impl BuiltProblem {
         }
     }
 
+    /// The simulation behind the problem, if it is one.
+    pub fn simulation(&self) -> Option<Simulation> {
+        match self {
+            BuiltProblem::Corner(c) => Some(Simulation::Corner(c.clone())),
+            BuiltProblem::Section(s) => Some(Simulation::Section(s.clone())),
+            BuiltProblem::Other(_) => None,
+        }
+    }
+
     /// The baseline's decision vector, where the problem has one: the first
     /// generation starts from it, as a local run does.
     pub fn baseline_x(&self) -> Option<Vec<f64>> {
+        self.simulation().map(|s| s.baseline_x().to_vec())
+    }
+}
+
+/// A problem whose solutions are simulated runs on a track: the paper's
+/// corner or a section of a circuit. Their figures and time series are the
+/// same pages, whichever it is.
+#[derive(Clone)]
+pub enum Simulation {
+    Corner(Arc<CornerProblem>),
+    Section(Arc<SectionProblem>),
+}
+
+impl Simulation {
+    /// The run of decision vector `x`, its trace recorded every `record_s`.
+    pub fn run(&self, x: &[f64], record_s: f64) -> Result<apex_sim::SimResult, String> {
         match self {
-            BuiltProblem::Corner(c) => Some(c.baseline_x().to_vec()),
-            BuiltProblem::Section(s) => Some(s.baseline_x().to_vec()),
-            BuiltProblem::Other(_) => None,
+            Simulation::Corner(c) => c.simulate(x, Some(record_s)),
+            Simulation::Section(s) => s.run(x, Some(record_s)).map(|r| r.result),
+        }
+    }
+
+    pub fn baseline_x(&self) -> &[f64] {
+        match self {
+            Simulation::Corner(c) => c.baseline_x(),
+            Simulation::Section(s) => s.baseline_x(),
+        }
+    }
+
+    /// The road the runs are drawn on (a section: its window of the circuit, A at its start).
+    pub fn track(&self) -> &apex_sim::Track {
+        match self {
+            Simulation::Corner(c) => &c.scenario().track,
+            Simulation::Section(s) => &s.setup().track,
         }
     }
 }

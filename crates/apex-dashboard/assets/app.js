@@ -575,6 +575,268 @@
     return { stop() { alive = false; } };
   }
 
+  // ---- laps ---------------------------------------------------------------------------
+
+  const TRACKS = ["BrandsHatch", "Oschersleben", "Norisring"];
+  const seconds = (v) => (typeof v === "number" && isFinite(v) ? v.toFixed(3) + " s" : "–");
+  const signed = (v) => (typeof v === "number" && isFinite(v) ? (v >= 0 ? "+" : "") + v.toFixed(3) + " s" : "–");
+
+  function lapProgress(lap) {
+    const bar = h("div", { class: "bar" });
+    const wrap = h("div", { class: "progress", "data-testid": "lap-progress" }, bar);
+    const text = h("div", { class: "progress-text" });
+    const update = (l) => {
+      const w = (100 * Math.max(0, Math.min(1, l.progress))).toFixed(1) + "%";
+      if (bar.style.width !== w) bar.style.width = w;
+      const done = l.sections.filter((s) => s.state === "done").length;
+      setText(text, done + " / " + l.sections.length + " sections");
+    };
+    update(lap);
+    return { el: h("div", {}, wrap, text), update };
+  }
+
+  function lapsPage() {
+    const tbody = h("tbody", { id: "laps-body" });
+    const empty = h("p", { class: "muted", id: "laps-empty", text: "No laps yet: submit one below.", hidden: true });
+    const table = h("table", { id: "laps-table", "data-testid": "laps-table" },
+      h("thead", {}, h("tr", {},
+        ["Name", "Track", "Status", "Progress", "Lap", "Baseline", "QSS bound", "Gain"]
+          .map((t, i) => h("th", { class: i >= 4 ? "num" : undefined, text: t })))),
+      tbody);
+    const rows = new Map();
+    function row(lap) {
+      const cells = {
+        name: h("a", { class: "lap-link", href: "#/laps/" + lap.id, "data-testid": "lap-link" }),
+        track: h("td"), status: h("td"), progress: lapProgress(lap),
+        time: h("td", { class: "num", "data-testid": "lap-time" }), base: h("td", { class: "num" }),
+        qss: h("td", { class: "num" }), gain: h("td", { class: "num" }),
+      };
+      const tr = h("tr", { class: "lap-row", "data-lap-id": lap.id, "data-testid": "lap-row" },
+        h("td", {}, cells.name), cells.track, cells.status, h("td", {}, cells.progress.el),
+        cells.time, cells.base, cells.qss, cells.gain);
+      let lastStatus = null;
+      const update = (l) => {
+        setText(cells.name, l.name);
+        setText(cells.track, l.track);
+        if (l.status !== lastStatus) { cells.status.replaceChildren(badge(l.status)); lastStatus = l.status; }
+        cells.progress.update(l);
+        setText(cells.time, seconds(l.lap_time_s !== null ? l.lap_time_s : l.chained_time_s));
+        setText(cells.base, seconds(l.baseline_lap_time_s));
+        setText(cells.qss, seconds(l.qss_lap_time_s));
+        const gained = l.sections.reduce((a, s) => a + (typeof s.gain_s === "number" ? s.gain_s : 0), 0);
+        setText(cells.gain, signed(gained));
+      };
+      update(lap);
+      return { tr, update };
+    }
+
+    const error = h("p", { id: "lap-submit-error", class: "error", role: "alert", "data-testid": "lap-submit-error" });
+    const done = h("p", { id: "lap-submit-ok", class: "muted", "data-testid": "lap-submit-ok" });
+    const field = (label, input) => h("label", {}, label, input);
+    const inputs = {
+      name: h("input", { id: "lap-name", value: "my-lap", "data-testid": "lap-name" }),
+      track: h("select", { id: "lap-track", "data-testid": "lap-track" }, TRACKS.map((t) => h("option", { value: t, text: t }))),
+      population: h("input", { id: "lap-population", type: "number", value: "30", "data-testid": "lap-population" }),
+      evaluations: h("input", { id: "lap-evaluations", type: "number", value: "930", "data-testid": "lap-evaluations" }),
+      seed: h("input", { id: "lap-seed", type: "number", value: "1", "data-testid": "lap-seed" }),
+    };
+    const form = h("form", {
+      id: "lap-form", class: "inline", novalidate: true, "data-testid": "lap-form",
+      onsubmit: async (ev) => {
+        ev.preventDefault();
+        error.textContent = "";
+        done.textContent = "";
+        const whole = (el, name, min) => {
+          const v = el.value.trim();
+          if (!/^\d+$/.test(v) || Number(v) < min) throw new Error(name + " must be a whole number ≥ " + min);
+          return Number(v);
+        };
+        let body;
+        try {
+          const population = whole(inputs.population, "population", 4);
+          body = {
+            name: inputs.name.value,
+            problem: { name: "section", options: { track: inputs.track.value } },
+            algorithm: { population, evaluations: whole(inputs.evaluations, "evaluations per section", population), seed: whole(inputs.seed, "seed", 0) },
+          };
+        } catch (e) { error.textContent = e.message; return; }
+        try {
+          const lap = await (await api("/laps", { method: "POST", body })).json();
+          done.textContent = "Submitted " + lap.name + " (" + lap.sections.length + " sections).";
+          refresh();
+        } catch (e) { error.textContent = e.message; }
+      },
+    },
+      field("Name", inputs.name), field("Track", inputs.track), field("Population", inputs.population),
+      field("Evaluations per section", inputs.evaluations), field("Seed", inputs.seed),
+      h("button", { type: "submit", id: "lap-submit-button", "data-testid": "lap-submit-button", text: "Submit lap" }));
+
+    app.replaceChildren(
+      h("h1", { text: "Laps" }),
+      h("p", { class: "muted", text: "A whole lap optimised section by section (one per corner), the chosen solutions chained into one lap." }),
+      h("div", { class: "card" }, table, empty),
+      h("div", { class: "card" }, h("h2", { text: "Submit a lap" }), form, error, done));
+
+    async function refresh() {
+      const laps = await getJson("/laps");
+      const seen = new Set();
+      laps.forEach((lap, i) => {
+        seen.add(lap.id);
+        let r = rows.get(lap.id);
+        if (!r) { r = row(lap); rows.set(lap.id, r); } else r.update(lap);
+        if (tbody.children[i] !== r.tr) tbody.insertBefore(r.tr, tbody.children[i] || null);
+      });
+      for (const [id, r] of rows) if (!seen.has(id)) { r.tr.remove(); rows.delete(id); }
+      empty.hidden = laps.length > 0;
+    }
+    return poller(refresh);
+  }
+
+  function lapPage(id) {
+    const el = {
+      name: h("h1", { id: "lap-title", "data-testid": "lap-title", text: "Lap" }),
+      status: h("span", { id: "lap-status" }),
+      track: h("span", { class: "v", id: "lap-track-name" }),
+      progress: h("span", { class: "v" }),
+      chained: h("span", { class: "v", id: "lap-chained", "data-testid": "lap-chained" }),
+      resim: h("span", { class: "v", id: "lap-resimulated", "data-testid": "lap-resimulated" }),
+      base: h("span", { class: "v", id: "lap-baseline" }),
+      qss: h("span", { class: "v", id: "lap-qss" }),
+      gap: h("span", { class: "v", id: "lap-gap", "data-testid": "lap-gap" }),
+      sections: h("tbody", { id: "lap-sections", "data-testid": "lap-sections" }),
+      map: h("div", { id: "lap-map", class: "plot loading", "data-testid": "lap-map", text: "Drawing the circuit…" }),
+      fronts: h("div", { id: "lap-fronts", class: "plot loading", "data-testid": "lap-fronts", text: "Drawing the fronts…" }),
+      speed: h("div", { id: "lap-speed", class: "plot", "data-testid": "lap-speed" }),
+      times: h("tbody", { id: "lap-times", "data-testid": "lap-times" }),
+      error: h("p", { id: "lap-error", class: "error", role: "alert", "data-testid": "lap-error" }),
+      failure: h("p", { id: "lap-failure", class: "error" }),
+    };
+    const fact = (k, v) => h("div", {}, h("span", { class: "k", text: k }), v);
+    let lap = null;
+    let bar = null;
+    const action = (verb) => async () => {
+      el.error.textContent = "";
+      if (verb === "cancel" && !window.confirm("Cancel this lap? Its current section's job is cancelled too.")) return;
+      try {
+        lap = await (await api("/laps/" + id + "/" + verb, { method: "POST" })).json();
+        show();
+      } catch (e) {
+        el.error.textContent = e.status === 403 ? "Your token may only view: " + e.message : e.message;
+      }
+    };
+    const buttons = {
+      pause: h("button", { id: "lap-pause", class: "secondary", "data-testid": "lap-pause", onclick: action("pause"), text: "Pause" }),
+      resume: h("button", { id: "lap-resume", class: "secondary", "data-testid": "lap-resume", onclick: action("resume"), text: "Resume" }),
+      cancel: h("button", { id: "lap-cancel", class: "danger", "data-testid": "lap-cancel", onclick: action("cancel"), text: "Cancel" }),
+      report: h("button", {
+        id: "lap-report", class: "secondary", "data-testid": "lap-report", text: "lap.json",
+        onclick: async () => { try { download(lap.name + "-lap.json", "application/json", await getText("/laps/" + id + "/result")); } catch (e) { el.error.textContent = e.message; } },
+      }),
+    };
+    app.replaceChildren(
+      h("p", {}, h("a", { href: "#/laps", text: "← Laps" })),
+      h("div", { class: "card" },
+        el.name, el.status,
+        h("div", { class: "facts" },
+          fact("Track", el.track), fact("Progress", el.progress), fact("Lap (chained)", el.chained),
+          fact("Re-simulated", el.resim), fact("Baseline", el.base), fact("QSS bound", el.qss), fact("Gap closed", el.gap)),
+        h("div", { class: "actions" }, buttons.pause, buttons.resume, buttons.cancel, buttons.report),
+        el.failure, el.error),
+      h("div", { class: "card" }, h("h2", { text: "Sections" }),
+        h("p", { class: "muted", text: "Click a section to see its front and open its solutions on the track." }),
+        h("table", { id: "lap-sections-table", "data-testid": "lap-sections-table" },
+          h("thead", {}, h("tr", {}, ["#", "From", "To", "State", "Time", "Baseline", "QSS", "Gain", "Exit speed", "Baseline exit"]
+            .map((t, i) => h("th", { class: i === 3 ? undefined : "num", text: t })))),
+          el.sections)),
+      h("div", { class: "grid2" },
+        h("div", { class: "card" }, h("h2", { text: "Time gained per section" }), el.map),
+        h("div", { class: "card" }, h("h2", { text: "Sections' fronts" }), el.fronts)),
+      h("div", { class: "grid2" },
+        h("div", { class: "card" }, h("h2", { text: "Lap time as the sections finish" }),
+          h("table", { id: "lap-times-table" },
+            h("thead", {}, h("tr", {}, ["Sections done", "Chained so far", "Baseline so far", "Gained so far"].map((t) => h("th", { class: "num", text: t })))),
+            el.times)),
+        h("div", { class: "card" }, h("h2", { text: "Speed along the lap" }), el.speed)));
+
+    const sectionRows = [];
+    function show() {
+      setText(el.name, lap.name);
+      document.title = lap.name + " · Apex";
+      if (el.status.dataset.status !== lap.status) { el.status.dataset.status = lap.status; el.status.replaceChildren(badge(lap.status)); }
+      setText(el.track, lap.track + " (" + lap.lap_length_m.toFixed(0) + " m)");
+      if (!bar) { bar = lapProgress(lap); el.progress.replaceChildren(bar.el); } else bar.update(lap);
+      setText(el.chained, seconds(lap.lap_time_s !== null ? lap.lap_time_s : lap.chained_time_s));
+      setText(el.resim, seconds(lap.resimulated_lap_time_s));
+      setText(el.base, seconds(lap.baseline_lap_time_s));
+      setText(el.qss, seconds(lap.qss_lap_time_s));
+      const gap = lap.lap_time_s !== null && lap.baseline_lap_time_s !== null && lap.baseline_lap_time_s > lap.qss_lap_time_s
+        ? (100 * (lap.baseline_lap_time_s - lap.lap_time_s) / (lap.baseline_lap_time_s - lap.qss_lap_time_s)).toFixed(0) + " %" : "–";
+      setText(el.gap, gap);
+      setText(el.failure, lap.failure || "");
+      buttons.pause.disabled = !(lap.status === "running" || lap.status === "queued");
+      buttons.resume.disabled = lap.status !== "paused";
+      buttons.cancel.disabled = TERMINAL.has(lap.status);
+      buttons.report.disabled = lap.status !== "completed";
+      lap.sections.forEach((s, i) => {
+        let r = sectionRows[i];
+        if (!r) {
+          const cells = Array.from({ length: 10 }, (_, k) => h("td", { class: k === 3 ? undefined : "num" }));
+          r = { tr: h("tr", { class: "lap-section-row", "data-section": String(s.number), "data-testid": "lap-section-row" }, ...cells), cells };
+          r.tr.addEventListener("click", () => { if (r.job) go("#/jobs/" + r.job); });
+          el.sections.append(r.tr);
+          sectionRows[i] = r;
+        }
+        r.job = s.job_id;
+        r.tr.style.cursor = s.job_id ? "pointer" : "default";
+        const link = s.job_id ? h("a", { href: "#/jobs/" + s.job_id, class: "lap-section-link", "data-testid": "lap-section-link", text: "S" + s.number }) : "S" + s.number;
+        if (r.cells[0].dataset.job !== String(s.job_id)) { r.cells[0].replaceChildren(link); r.cells[0].dataset.job = String(s.job_id); }
+        setText(r.cells[1], s.from_m.toFixed(0) + " m");
+        setText(r.cells[2], s.to_m.toFixed(0) + " m");
+        setText(r.cells[3], s.state);
+        setText(r.cells[4], seconds(s.time_s));
+        setText(r.cells[5], seconds(s.baseline_time_s));
+        setText(r.cells[6], seconds(s.qss_time_s));
+        setText(r.cells[7], signed(s.gain_s));
+        setText(r.cells[8], typeof s.exit_speed_kmh === "number" ? s.exit_speed_kmh.toFixed(1) + " km/h" : "–");
+        setText(r.cells[9], typeof s.baseline_exit_speed_kmh === "number" ? s.baseline_exit_speed_kmh.toFixed(1) + " km/h" : "–");
+      });
+      // The lap time against the sections done (the lap's "generations").
+      const rows = [];
+      let t = 0, b = 0;
+      lap.sections.filter((s) => s.state === "done").forEach((s, k) => {
+        t += s.time_s; b += s.baseline_time_s;
+        rows.push(h("tr", { class: "lap-time-row" }, h("td", { class: "num", text: String(k + 1) }),
+          h("td", { class: "num", text: seconds(t) }), h("td", { class: "num", text: seconds(b) }), h("td", { class: "num", text: signed(b - t) })));
+      });
+      if (el.times.children.length !== rows.length) el.times.replaceChildren(...rows);
+    }
+
+    let chartsKey = null;
+    async function refreshCharts() {
+      const key = lap.sections.filter((s) => s.state === "done").length + "/" + lap.status;
+      if (key === chartsKey) return;
+      const [map, fronts] = await Promise.all([getText("/laps/" + id + "/plots/map.svg"), getText("/laps/" + id + "/plots/fronts.svg")]);
+      showSvg(el.map, map);
+      showSvg(el.fronts, fronts);
+      if (lap.status === "completed") {
+        el.speed.classList.add("loading");
+        el.speed.textContent = "Driving the lap…";
+        showSvg(el.speed, await getText("/laps/" + id + "/plots/speed.svg"));
+        el.speed.dataset.ready = "true";
+      } else {
+        setText(el.speed, "The speed trace comes when every section is done.");
+      }
+      chartsKey = key;
+    }
+
+    return poller(async () => {
+      lap = await getJson("/laps/" + id);
+      show();
+      await refreshCharts();
+      return !TERMINAL.has(lap.status) || chartsKey !== lap.sections.filter((s) => s.state === "done").length + "/" + lap.status;
+    });
+  }
+
   // ---- workers ----------------------------------------------------------------------
 
   function workersPage() {
@@ -641,6 +903,8 @@
     if (parts[0] === "jobs" && parts.length === 1) page = jobsPage();
     else if (parts[0] === "jobs" && parts.length === 2) page = jobPage(parts[1]);
     else if (parts[0] === "jobs" && parts.length === 4 && parts[2] === "solutions") page = solutionPage(parts[1], parts[3]);
+    else if (parts[0] === "laps" && parts.length === 1) page = lapsPage();
+    else if (parts[0] === "laps" && parts.length === 2) page = lapPage(parts[1]);
     else if (parts[0] === "workers") page = workersPage();
     else {
       app.replaceChildren(h("h1", { text: "Not found" }), h("p", {}, "No page at ", h("code", { text: path }), ". ", h("a", { href: "#/jobs", text: "Jobs" })));

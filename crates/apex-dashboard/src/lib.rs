@@ -15,7 +15,7 @@
 //! hotspots are clickable.
 //!
 //! Hash routes: `#/jobs`, `#/jobs/{id}`, `#/jobs/{id}/solutions/{candidate}`,
-//! `#/workers`, `#/sign-in`.
+//! `#/laps`, `#/laps/{id}`, `#/workers`, `#/sign-in`.
 
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
