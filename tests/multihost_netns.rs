@@ -21,6 +21,10 @@
 //!    given both URLs. Mid-job the first coordinator gets SIGTERM: the workers
 //!    fail over to the second and the job completes with the same front.
 //!
+//! 3. **A lap on two worker hosts.** One coordinator, workers in `w1` and
+//!    `w2`: a lap of three sections submitted with `apex lap submit` gives the
+//!    same lap, section by section, as `apex lap optimize` on one host.
+//!
 //! The namespaces, links and processes are removed by guards, also when the
 //! test fails; left-overs of earlier runs that died are removed at start.
 //! Without the rights to create namespaces the test is skipped with a notice,
@@ -873,6 +877,125 @@ fn coordinator_stop(net: &Net, relay: &Relay, reference: &(String, Ledger)) {
     );
 }
 
+/// A small lap: three sections of the Norisring, two generations of 16 each.
+const LAP: &str = r#"{"name": "netns-lap", "problem": {"name": "section", "options": {"track": "Norisring", "knot_spacing_m": 150}},
+  "lap": {"sections": [[0, 800], [800, 1500], [1500, 2294.43]]},
+  "algorithm": {"population": 16, "evaluations": 32, "seed": 5}}"#;
+
+/// Scenario 3: a lap's sections evaluated on two worker hosts.
+fn lap_on_two_hosts(net: &Net, relay: &Relay) {
+    let db = PgDb::fresh("apex_netns_lap").expect("PostgreSQL answered a moment ago");
+    let began = Instant::now();
+    let mut c = Cluster::new(&db);
+    let coord = sock(net.host("coord-a").addr);
+    c.client = coord;
+    let db_url = db.url_via(relay.addr);
+    c.coordinator(
+        "coordinator-a",
+        Some(&net.host("coord-a").ns),
+        coord,
+        &db_url,
+    );
+    c.make_submitter();
+    for w in ["w1", "w2"] {
+        let ns = net.host(w).ns.clone();
+        c.worker(w, Some(&ns), &format!("http://{coord}"));
+    }
+    c.wait_workers(2.0);
+    let file = c.dir.path().join("lap.json");
+    std::fs::write(&file, LAP).expect("write lap");
+    let out = c.cli(&c.submitter, &["lap", "submit", path_str(&file)]);
+    let id = out.lines().last().unwrap_or_default().trim().to_owned();
+    let start = Instant::now();
+    loop {
+        let text = c.cli(&c.submitter, &["lap", "show", &id, "--json"]);
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .unwrap_or_else(|e| c.fail(&format!("lap show: {e}: {text}")));
+        match v["status"].as_str() {
+            Some("completed") => break,
+            Some("running") | Some("queued") => {}
+            _ => c.fail(&format!("the lap did not complete: {v}")),
+        }
+        if start.elapsed() > Duration::from_secs(180) {
+            c.fail(&format!("the lap is not done after 180 s: {v}"));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let text = c.cli(&c.submitter, &["lap", "result", &id]);
+    let service: serde_json::Value =
+        serde_json::from_str(&text).unwrap_or_else(|e| c.fail(&format!("lap result: {e}: {text}")));
+    let busy = c.sql("SELECT count(*) FROM workers WHERE evaluations > 0");
+    if busy != "2" {
+        c.fail(&format!(
+            "both worker hosts should have evaluated, {busy} did"
+        ));
+    }
+    // The same lap on this host alone, without a coordinator.
+    let sections = c.dir.path().join("sections.csv");
+    std::fs::write(&sections, "0,800\n800,1500\n1500,2294.43\n").expect("sections");
+    let local_dir = c.dir.path().join("local");
+    let track = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../data/tracks/racetrack-database/Norisring.csv"
+    );
+    let o = Command::new(APEX)
+        .args([
+            "lap",
+            "optimize",
+            "--track",
+            track,
+            "--sections",
+            path_str(&sections),
+            "--population",
+            "16",
+            "--evaluations-per-section",
+            "32",
+            "--seed",
+            "5",
+            "--knot-spacing",
+            "150",
+            "--out",
+            path_str(&local_dir),
+        ])
+        .env("APEX_CACHE_DIR", c.dir.path().join("cache"))
+        .output()
+        .expect("apex lap optimize");
+    if !o.status.success() {
+        c.fail(&format!(
+            "apex lap optimize: {}",
+            String::from_utf8_lossy(&o.stderr)
+        ));
+    }
+    let local: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(local_dir.join("lap.json")).unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| c.fail(&format!("local lap.json: {e}")));
+    for key in ["lap_time_s", "resimulated_lap_time_s", "evaluations"] {
+        if service[key] != local[key] {
+            c.fail(&format!(
+                "lap on two hosts: {key} {} against {} on one host",
+                service[key], local[key]
+            ));
+        }
+    }
+    for k in 0..3 {
+        if service["sections"][k]["decision"] != local["sections"][k]["decision"] {
+            c.fail(&format!(
+                "lap on two hosts: section {} chose another solution",
+                k + 1
+            ));
+        }
+    }
+    for w in ["w1", "w2"] {
+        c.stop_worker(w);
+    }
+    eprintln!(
+        "lap on two hosts: {} s, the same as one host; {:.1} s",
+        service["lap_time_s"],
+        began.elapsed().as_secs_f64()
+    );
+}
+
 fn running_as_root() -> bool {
     std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
         s.lines()
@@ -883,7 +1006,7 @@ fn running_as_root() -> bool {
 }
 
 #[test]
-fn three_worker_hosts_survive_a_cut_link_and_a_stopped_coordinator() {
+fn worker_hosts_survive_a_cut_link_and_a_stopped_coordinator_and_drive_a_lap() {
     let roles = [
         ("coord-a", 10),
         ("coord-b", 11),
@@ -914,6 +1037,7 @@ fn three_worker_hosts_survive_a_cut_link_and_a_stopped_coordinator() {
     let relay = Relay::start(net.gateway, common::postgres_addr());
     link_cut(&net, &relay, &reference);
     coordinator_stop(&net, &relay, &reference);
+    lap_on_two_hosts(&net, &relay);
     eprintln!(
         "multi-host test: {:.1} s in all",
         began.elapsed().as_secs_f64()
