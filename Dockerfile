@@ -9,7 +9,7 @@
 # deploy/ name the same image (tests/deploy_files.rs checks that they agree).
 
 # ---- build stage: the workspace's rust-version or newer ---------------------
-FROM rust:1.88-bookworm AS build
+FROM rust:1.89-bookworm AS build
 WORKDIR /src
 COPY . .
 # Cache mounts keep the registry and the target folder between builds; the
