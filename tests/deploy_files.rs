@@ -509,6 +509,111 @@ fn dockerfile_builds_apex_on_a_new_enough_rust_and_runs_it_as_non_root() {
     );
 }
 
+/// The rust-version of every package in the locked dependency graph
+/// (`cargo metadata --locked`), with the package's name and version.
+fn locked_rust_versions() -> Vec<(Vec<u32>, String)> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(&cargo)
+        .args(["metadata", "--format-version", "1", "--locked"])
+        .current_dir(root())
+        .output()
+        .unwrap_or_else(|e| panic!("run {cargo} metadata: {e}"));
+    assert!(
+        out.status.success(),
+        "cargo metadata --locked failed (is Cargo.lock up to date?):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
+    let packages = meta["packages"].as_array().expect("metadata.packages");
+    assert!(
+        packages.len() > 50,
+        "cargo metadata lists only {} packages: not the resolved graph",
+        packages.len()
+    );
+    packages
+        .iter()
+        .filter_map(|p| {
+            let rv = p["rust_version"].as_str()?;
+            let name = format!("{} {}", p["name"].as_str()?, p["version"].as_str()?);
+            Some((version_tuple(rv), name))
+        })
+        .collect()
+}
+
+/// Pads `1.89` to `1.89.0` so that `1.89` and `1.89.0` compare equal.
+fn padded(mut v: Vec<u32>) -> Vec<u32> {
+    v.resize(3, 0);
+    v
+}
+
+#[test]
+fn locked_dependencies_build_on_the_workspace_rust_version_and_the_dockerfile_toolchain() {
+    let ws = workspace_package();
+    let rust_version = ws["rust-version"].as_str().expect("workspace rust-version");
+    let ws_v = padded(version_tuple(rust_version));
+    let locked = locked_rust_versions();
+    let too_new: Vec<String> = locked
+        .iter()
+        .filter(|(v, _)| padded(v.clone()) > ws_v)
+        .map(|(v, name)| {
+            let v: Vec<String> = v.iter().map(u32::to_string).collect();
+            format!("{name} (rust-version {})", v.join("."))
+        })
+        .collect();
+    assert!(
+        too_new.is_empty(),
+        "Cargo.lock pins packages that need a newer Rust than the workspace's rust-version \
+         {rust_version}: {too_new:?}; raise rust-version (Cargo.toml, README, Dockerfile) or \
+         pin older versions"
+    );
+    // The workspace's own packages inherit it: one of them carries it.
+    assert!(
+        locked
+            .iter()
+            .any(|(v, name)| name.starts_with("apex ") && padded(v.clone()) == ws_v),
+        "the apex package does not carry the workspace rust-version {rust_version}"
+    );
+    // The image's toolchain: `rust:X.Y-…` at least the workspace's.
+    let image = dockerfile()
+        .build_from
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .to_owned();
+    let tag = image
+        .strip_prefix("rust:")
+        .unwrap_or_else(|| panic!("the build stage is not an official Rust image: {image}"));
+    let ver: String = tag
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || *c == '.')
+        .collect();
+    assert!(
+        padded(version_tuple(ver.trim_end_matches('.'))) >= ws_v,
+        "the Dockerfile builds with Rust {ver}, older than the workspace's rust-version {rust_version}"
+    );
+    // What the README tells a new user to install.
+    let readme = read("README.md");
+    let said: Vec<&str> = readme
+        .match_indices("Rust toolchain (")
+        .map(|(i, m)| {
+            let rest = &readme[i + m.len()..];
+            rest.split_whitespace().next().unwrap_or_default()
+        })
+        .collect();
+    assert!(
+        !said.is_empty(),
+        "README.md names no Rust toolchain version"
+    );
+    for v in said {
+        assert_eq!(
+            padded(version_tuple(v)),
+            ws_v,
+            "README.md asks for Rust {v}, the workspace's rust-version is {rust_version}"
+        );
+    }
+}
+
 /// Top-level folders and files of the repository that the build reads:
 /// target paths of the manifests and `include_str!`/`include_bytes!` files.
 fn build_inputs() -> BTreeSet<String> {
