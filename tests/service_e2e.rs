@@ -3,6 +3,8 @@
 
 #![cfg(unix)]
 
+mod common;
+
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -101,14 +103,15 @@ fn start_coordinator(dir: &std::path::Path, lease_ms: &str) -> (Proc, String) {
         ));
         let start = Instant::now();
         let mut exited = false;
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        // It listens at once and turns ready when its database is open.
+        while !common::is_ready(([127, 0, 0, 1], port).into()) {
             exited = serve.0.as_mut().unwrap().try_wait().unwrap().is_some();
             if exited {
                 break;
             }
             assert!(
                 start.elapsed() < Duration::from_secs(30),
-                "the coordinator does not listen"
+                "the coordinator is not ready"
             );
             std::thread::sleep(Duration::from_millis(50));
         }

@@ -284,16 +284,16 @@ impl Fleet {
             &[("APEX_ADMIN_TOKEN", ADMIN)],
         );
         let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        while !common::is_ready(([127, 0, 0, 1], port).into()) {
             if let Some(status) = proc.exited() {
                 drop(proc);
                 self.fail(&format!(
-                    "the coordinator exited before listening: {status}"
+                    "the coordinator exited before it was ready: {status}"
                 ));
             }
             if start.elapsed() > Duration::from_secs(30) {
                 drop(proc);
-                self.fail("the coordinator does not listen after 30 s");
+                self.fail("the coordinator is not ready after 30 s");
             }
             std::thread::sleep(Duration::from_millis(25));
         }

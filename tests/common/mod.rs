@@ -1,5 +1,5 @@
-//! Helpers shared by `deploy_files.rs`, `multihost_netns.rs` and
-//! `service_fleet.rs`: fresh PostgreSQL databases through `psql`, child
+//! Helpers shared by `deploy_files.rs`, `multihost_netns.rs`,
+//! `service_fleet.rs` and `service_e2e.rs`: fresh PostgreSQL databases through `psql`, child
 //! processes with their stderr in a file (killed when dropped), and a bare
 //! HTTP/1.0 GET.
 //!
@@ -234,23 +234,33 @@ impl Drop for Proc {
     }
 }
 
-/// Waits until `addr` accepts connections; `Err` when the process exits
-/// first or `limit` passes.
+/// Waits until `addr` accepts connections and `GET /readyz` answers 200 (a
+/// coordinator listens at once and turns ready when its database is open);
+/// `Err` when the process exits first or `limit` passes.
 pub fn wait_listening(proc: &mut Proc, addr: SocketAddr, limit: Duration) -> Result<(), String> {
     let start = Instant::now();
-    while TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err() {
+    while !is_ready(addr) {
         if let Some(status) = proc.exited() {
-            return Err(format!("{} exited before listening: {status}", proc.name));
+            return Err(format!(
+                "{} exited before it was ready: {status}",
+                proc.name
+            ));
         }
         if start.elapsed() > limit {
             return Err(format!(
-                "{} does not listen on {addr} after {limit:?}",
+                "{} is not ready on {addr} after {limit:?}",
                 proc.name
             ));
         }
         std::thread::sleep(Duration::from_millis(25));
     }
     Ok(())
+}
+
+/// `GET /readyz` answers 200.
+pub fn is_ready(addr: SocketAddr) -> bool {
+    TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok()
+        && matches!(http_get(addr, "/readyz", None), Ok((200, _)))
 }
 
 /// A GET over HTTP/1.0 (bounded): the status code and the body.

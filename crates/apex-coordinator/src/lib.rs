@@ -34,7 +34,10 @@ mod waiting;
 pub use auth::{Caller, Credential, ADMIN_TEAM};
 pub use config::{weak_credential, Config, EXAMPLE_TOKENS, MIN_TOKEN_CHARS};
 pub use error::{ApiError, ApiResult};
-pub use startup::{router, shutdown_signal, Application, StartupError};
+pub use startup::{
+    router, shutdown_signal, Application, Launch, StartupError, CONNECT_RETRY_FIRST,
+    CONNECT_RETRY_MAX,
+};
 pub use state::AppState;
 
 /// Milliseconds since the Unix epoch: the clock every store call is given.

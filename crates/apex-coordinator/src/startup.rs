@@ -2,7 +2,9 @@
 
 use std::collections::HashMap;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
+use std::future::IntoFuture;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Duration;
 
 use apex_store::{Store, StoreError};
 use axum::extract::DefaultBodyLimit;
@@ -185,50 +187,10 @@ impl Application {
         config
             .check_credentials()
             .map_err(StartupError::WeakCredential)?;
-        let admin_team = routes::ensure_team(&store, ADMIN_TEAM).await?;
-        // Results its workers report may serve every team from the cache.
-        store.set_fleet_team(admin_team).await?;
-        let listener =
-            TcpListener::bind(&config.bind)
-                .await
-                .map_err(|source| StartupError::Bind {
-                    addr: config.bind.clone(),
-                    source,
-                })?;
-        let port = listener
-            .local_addr()
-            .map_err(|source| StartupError::Bind {
-                addr: config.bind.clone(),
-                source,
-            })?
-            .port();
+        let listener = bind(&config.bind).await?;
+        let port = local_port(&listener, &config.bind)?;
         let (shutdown_tx, shutdown_rx) = watch::channel(false);
-        let lease_ms = config.lease_ms();
-        let leases = crate::dispatch::LeaseDispatcher::start(store.clone(), lease_ms);
-        let reports = crate::dispatch::ReportDispatcher::start(store.clone());
-        let state = AppState {
-            store,
-            leases,
-            reports,
-            gate: Arc::new(crate::auth::Gatekeeper::new(
-                config.auth_failures_per_minute,
-                config.token_cache_ttl,
-            )),
-            streams: crate::slots::StreamSlots::new(config.event_streams_per_token),
-            setups: crate::slots::SetupSlots::new(config.setup_slots, config.setup_timeout),
-            config: Arc::new(config),
-            admin_team,
-            problems: ProblemCache::default(),
-            driver: DriverHandles {
-                poke: Arc::new(Notify::new()),
-                work: Arc::new(Notify::new()),
-                waiting: crate::waiting::WaitingRoom::new(lease_ms),
-            },
-            shutdown: shutdown_rx,
-            workers: Arc::new(Mutex::new(HashMap::new())),
-            rate: Arc::new(Mutex::new(None)),
-            figures: Default::default(),
-        };
+        let state = app_state(config, store, shutdown_rx).await?;
         Ok(Application {
             port,
             listener,
@@ -259,13 +221,7 @@ impl Application {
             shutdown_tx,
             ..
         } = self;
-        let driver = tokio::spawn(driver::run(
-            state.store.clone(),
-            state.problems.clone(),
-            state.driver.clone(),
-            state.config.driver_tick,
-            state.shutdown.clone(),
-        ));
+        let driver = spawn_driver(&state);
         let store = state.store.clone();
         let tx = shutdown_tx.clone();
         // `axum::serve` backs off by itself when `accept` fails (e.g. out of
@@ -290,6 +246,259 @@ impl Application {
         }
         store.close().await;
         served.map_err(StartupError::Serve)
+    }
+}
+
+async fn bind(addr: &str) -> Result<TcpListener, StartupError> {
+    TcpListener::bind(addr)
+        .await
+        .map_err(|source| StartupError::Bind {
+            addr: addr.to_owned(),
+            source,
+        })
+}
+
+fn local_port(listener: &TcpListener, addr: &str) -> Result<u16, StartupError> {
+    Ok(listener
+        .local_addr()
+        .map_err(|source| StartupError::Bind {
+            addr: addr.to_owned(),
+            source,
+        })?
+        .port())
+}
+
+/// The handlers' state on an open store: makes sure the admin team exists
+/// and starts the dispatchers. `shutdown` turns true when the server stops.
+async fn app_state(
+    config: Config,
+    store: Store,
+    shutdown: watch::Receiver<bool>,
+) -> Result<AppState, StartupError> {
+    let admin_team = routes::ensure_team(&store, ADMIN_TEAM).await?;
+    // Results its workers report may serve every team from the cache.
+    store.set_fleet_team(admin_team).await?;
+    let lease_ms = config.lease_ms();
+    let leases = crate::dispatch::LeaseDispatcher::start(store.clone(), lease_ms);
+    let reports = crate::dispatch::ReportDispatcher::start(store.clone());
+    Ok(AppState {
+        store,
+        leases,
+        reports,
+        gate: Arc::new(crate::auth::Gatekeeper::new(
+            config.auth_failures_per_minute,
+            config.token_cache_ttl,
+        )),
+        streams: crate::slots::StreamSlots::new(config.event_streams_per_token),
+        setups: crate::slots::SetupSlots::new(config.setup_slots, config.setup_timeout),
+        config: Arc::new(config),
+        admin_team,
+        problems: ProblemCache::default(),
+        driver: DriverHandles {
+            poke: Arc::new(Notify::new()),
+            work: Arc::new(Notify::new()),
+            waiting: crate::waiting::WaitingRoom::new(lease_ms),
+        },
+        shutdown,
+        workers: Arc::new(Mutex::new(HashMap::new())),
+        rate: Arc::new(Mutex::new(None)),
+        figures: Default::default(),
+    })
+}
+
+fn spawn_driver(state: &AppState) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(driver::run(
+        state.store.clone(),
+        state.problems.clone(),
+        state.driver.clone(),
+        state.config.driver_tick,
+        state.shutdown.clone(),
+    ))
+}
+
+// ---- listening before the database is ready -----------------------------------
+
+/// The first wait between two attempts to open the database.
+pub const CONNECT_RETRY_FIRST: Duration = Duration::from_millis(500);
+/// The longest wait between two attempts (the backoff doubles up to it).
+pub const CONNECT_RETRY_MAX: Duration = Duration::from_secs(30);
+
+/// A coordinator that listens at once and opens the database behind it
+/// (`apex serve`): while the store is not connected and migrated, `/healthz`
+/// answers 200, `/readyz` and every other path 503 problem+json with
+/// `Retry-After`; then the whole [`router`] serves on the same socket.
+///
+/// Opening the database is retried with exponential backoff
+/// ([`CONNECT_RETRY_FIRST`] doubling to [`CONNECT_RETRY_MAX`], each failure
+/// logged) for as long as the failure is one that may pass — the database
+/// unreachable, starting, or shutting down ([`StoreError::is_transient`]);
+/// any other failure (an unsupported URL, a refused password, a schema it
+/// cannot run on) ends [`Launch::run_until_stopped`] with the error.
+pub struct Launch {
+    port: u16,
+    listener: TcpListener,
+    config: Config,
+}
+
+impl Launch {
+    /// Refuses weak credentials and binds the listener; opens nothing yet.
+    pub async fn bind(config: Config) -> Result<Launch, StartupError> {
+        config
+            .check_credentials()
+            .map_err(StartupError::WeakCredential)?;
+        let listener = bind(&config.bind).await?;
+        let port = local_port(&listener, &config.bind)?;
+        Ok(Launch {
+            port,
+            listener,
+            config,
+        })
+    }
+
+    /// The real port (the configured one may be 0).
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Serves at once, opens the database (retrying), then serves the API
+    /// until `shutdown` resolves — which also ends the retries.
+    pub async fn run_until_stopped(
+        self,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), StartupError> {
+        let Launch {
+            listener, config, ..
+        } = self;
+        let (stop_tx, stop_rx) = watch::channel(false);
+        tokio::spawn(async move {
+            shutdown.await;
+            tracing::info!("shutting down");
+            let _ = stop_tx.send(true);
+        });
+        let ready: Arc<OnceLock<Router>> = Arc::new(OnceLock::new());
+        let front = Router::new()
+            .fallback(until_ready)
+            .with_state(ready.clone());
+        let mut stopped = stop_rx.clone();
+        let server = tokio::spawn(
+            axum::serve(
+                listener,
+                front.into_make_service_with_connect_info::<std::net::SocketAddr>(),
+            )
+            .with_graceful_shutdown(async move {
+                let _ = stopped.wait_for(|s| *s).await;
+            })
+            .into_future(),
+        );
+        let mut stopping = stop_rx.clone();
+        let opened = tokio::select! {
+            opened = open_with_retry(&config, stop_rx.clone()) => opened,
+            _ = stopping.wait_for(|s| *s) => None,
+        };
+        let (state, driver) = match opened {
+            Some(Ok(state)) => {
+                let driver = spawn_driver(&state);
+                let _ = ready.set(router(state.clone()));
+                tracing::info!("the database is ready: serving the API");
+                (Some(state), Some(driver))
+            }
+            None => (None, None),
+            Some(Err(e)) => {
+                server.abort();
+                return Err(e);
+            }
+        };
+        let served = match server.await {
+            Ok(served) => served.map_err(StartupError::Serve),
+            Err(e) => Err(StartupError::Serve(std::io::Error::other(e))),
+        };
+        if let Some(driver) = driver {
+            if let Err(e) = driver.await {
+                tracing::warn!(error = %e, "the driver task ended abnormally");
+            }
+        }
+        if let Some(state) = state {
+            state.store.close().await;
+        }
+        served
+    }
+}
+
+/// Opens the store and builds the handlers' state, retrying what may pass.
+/// `None` when `stop` turned true first.
+async fn open_with_retry(
+    config: &Config,
+    stop: watch::Receiver<bool>,
+) -> Option<Result<AppState, StartupError>> {
+    let mut delay = CONNECT_RETRY_FIRST;
+    let mut attempt = 1u32;
+    loop {
+        let opened = match Store::connect(&config.database_url).await {
+            Ok(store) => match app_state(config.clone(), store.clone(), stop.clone()).await {
+                Ok(state) => Ok(state),
+                Err(e) => {
+                    store.close().await;
+                    Err(e)
+                }
+            },
+            Err(e) => Err(StartupError::Store(e)),
+        };
+        match opened {
+            Ok(state) => return Some(Ok(state)),
+            Err(StartupError::Store(e)) if e.is_transient() || e.is_unavailable() => {
+                tracing::warn!(
+                    attempt,
+                    retry_in_ms = delay.as_millis() as u64,
+                    error = %error_chain(&e),
+                    "the database is not ready; trying again"
+                );
+            }
+            Err(e) => {
+                tracing::error!(error = %error_chain(&e), "cannot open the database");
+                return Some(Err(e));
+            }
+        }
+        if *stop.borrow() {
+            return None;
+        }
+        tokio::time::sleep(delay).await;
+        delay = (delay * 2).min(CONNECT_RETRY_MAX);
+        attempt = attempt.saturating_add(1);
+    }
+}
+
+/// An error and its causes, `: `-separated.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        out.push_str(": ");
+        out.push_str(&c.to_string());
+        cause = c.source();
+    }
+    out
+}
+
+/// Every request while the store is not ready (and, once it is, the
+/// hand-over to the real router on the same connection).
+async fn until_ready(
+    axum::extract::State(ready): axum::extract::State<Arc<OnceLock<Router>>>,
+    request: axum::extract::Request,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    use tower::ServiceExt;
+    if let Some(router) = ready.get() {
+        return match router.clone().oneshot(request).await {
+            Ok(response) => response,
+            Err(never) => match never {},
+        };
+    }
+    match request.uri().path() {
+        "/healthz" => routes::healthz().await.into_response(),
+        _ => crate::ApiError::unavailable(
+            "the coordinator is starting: the database is not connected and migrated yet",
+        )
+        .into_response(),
     }
 }
 

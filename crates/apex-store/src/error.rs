@@ -50,6 +50,13 @@ pub enum StoreError {
     /// A stored value could not be read back (hand-edited database?).
     #[error("stored data is corrupt: {0}")]
     Corrupt(String),
+    /// The database applied a migration this binary does not know, older
+    /// than its newest one: a schema of another branch, not a later release.
+    #[error(
+        "the database has applied migration {version}, which this binary does not know \
+         (its newest is {newest_known}): a schema from another branch"
+    )]
+    UnknownMigration { version: i64, newest_known: i64 },
     #[error("applying database migrations")]
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("database error")]
@@ -88,35 +95,42 @@ impl StoreError {
     /// unreadable. An API answers these 503 (try again later), not 500.
     pub fn is_unavailable(&self) -> bool {
         match self {
-            StoreError::Database(
-                sqlx::Error::Io(_)
-                | sqlx::Error::PoolTimedOut
-                | sqlx::Error::PoolClosed
-                | sqlx::Error::WorkerCrashed
-                | sqlx::Error::Protocol(_)
-                | sqlx::Error::Tls(_),
-            ) => true,
-            StoreError::Database(sqlx::Error::Database(e)) => {
-                let Some(code) = e.code() else { return false };
-                match code.parse::<i64>() {
-                    // SQLite: IOERR (10), CORRUPT (11), CANTOPEN (14),
-                    // NOTADB (26): the file is gone or unreadable.
-                    Ok(n) => matches!(n & 0xff, 10 | 11 | 14 | 26),
-                    // PostgreSQL: connection exceptions (08…), operator
-                    // intervention such as a shutdown or a terminated
-                    // backend (57P…), insufficient resources (53…), system
-                    // errors (58…), and a database that no longer exists.
-                    Err(_) => {
-                        code.starts_with("08")
-                            || code.starts_with("57P")
-                            || code.starts_with("53")
-                            || code.starts_with("58")
-                            || code == "3D000"
-                    }
-                }
-            }
+            StoreError::Database(e) => sqlx_unavailable(e),
+            // A migration that failed because the connection did.
+            StoreError::Migrate(sqlx::migrate::MigrateError::Execute(e)) => sqlx_unavailable(e),
             _ => false,
         }
+    }
+}
+
+fn sqlx_unavailable(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_)
+        | sqlx::Error::PoolTimedOut
+        | sqlx::Error::PoolClosed
+        | sqlx::Error::WorkerCrashed
+        | sqlx::Error::Protocol(_)
+        | sqlx::Error::Tls(_) => true,
+        sqlx::Error::Database(e) => {
+            let Some(code) = e.code() else { return false };
+            match code.parse::<i64>() {
+                // SQLite: IOERR (10), CORRUPT (11), CANTOPEN (14),
+                // NOTADB (26): the file is gone or unreadable.
+                Ok(n) => matches!(n & 0xff, 10 | 11 | 14 | 26),
+                // PostgreSQL: connection exceptions (08…), operator
+                // intervention such as a shutdown or a terminated
+                // backend (57P…), insufficient resources (53…), system
+                // errors (58…), and a database that no longer exists.
+                Err(_) => {
+                    code.starts_with("08")
+                        || code.starts_with("57P")
+                        || code.starts_with("53")
+                        || code.starts_with("58")
+                        || code == "3D000"
+                }
+            }
+        }
+        _ => false,
     }
 }
 

@@ -1,5 +1,13 @@
 //! The SQL under `migrations/`, embedded in the binary and applied by `Store::connect`.
 //!
+//! Expand/contract: a release's migrations only add (tables, nullable or
+//! defaulted columns, indexes); what a release stops using is dropped by a
+//! migration of a later release. So the binary of release N works on the
+//! schema of release N+1, and a rolling update or a rollback can run both
+//! side by side. [`check_applied`] lets a binary start on a database that
+//! has applied migrations newer than all it knows (it logs them); one it does
+//! not know *between* its own (another branch's schema) is refused.
+//!
 //! sqlx's `Migrator` does the bookkeeping (`_sqlx_migrations`, checksums, an
 //! advisory lock on PostgreSQL so that coordinators starting together migrate
 //! once); the files are embedded with `include_str!` instead of the
@@ -11,6 +19,8 @@ use std::pin::Pin;
 
 use sqlx::error::BoxDynError;
 use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
+
+use crate::StoreError;
 
 /// (version, description, SQL)
 type Embedded = &'static [(i64, &'static str, &'static str)];
@@ -111,6 +121,75 @@ impl<'s> MigrationSource<'s> for Source {
     }
 }
 
+/// The migrator of `files`, tolerating applied migrations it does not know
+/// (checked first by [`check_applied`]).
 pub(crate) async fn migrator(files: Embedded) -> Result<Migrator, sqlx::migrate::MigrateError> {
-    Migrator::new(Source(files)).await
+    let mut migrator = Migrator::new(Source(files)).await?;
+    migrator.set_ignore_missing(true);
+    Ok(migrator)
+}
+
+/// Decides whether a binary that knows `files` may run on a database that
+/// has applied `applied` (the versions in `_sqlx_migrations`): every unknown
+/// version must be newer than the newest known one (a later release's
+/// additive migrations). Logs those and returns them.
+pub(crate) fn check_applied(files: Embedded, applied: &[i64]) -> Result<Vec<i64>, StoreError> {
+    let newest_known = files.iter().map(|&(v, _, _)| v).max().unwrap_or(0);
+    let mut newer = Vec::new();
+    for &v in applied {
+        if files.iter().any(|&(k, _, _)| k == v) {
+            continue;
+        }
+        if v < newest_known {
+            return Err(StoreError::UnknownMigration {
+                version: v,
+                newest_known,
+            });
+        }
+        newer.push(v);
+    }
+    if !newer.is_empty() {
+        tracing::warn!(
+            newest_known,
+            newer = ?newer,
+            "the database schema is newer than this binary (migrations it does not know); \
+             running on it, as the expand/contract rule allows"
+        );
+    }
+    Ok(newer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn newer_unknown_migrations_pass_and_unknown_ones_between_known_ones_are_refused() {
+        let known: Vec<i64> = SQLITE.iter().map(|m| m.0).collect();
+        let newest = *known.iter().max().unwrap();
+        assert_eq!(check_applied(SQLITE, &known).unwrap(), Vec::<i64>::new());
+        // A fresh database, or one behind this binary: nothing unknown.
+        assert_eq!(check_applied(SQLITE, &[]).unwrap(), Vec::<i64>::new());
+        assert_eq!(
+            check_applied(SQLITE, &known[..2]).unwrap(),
+            Vec::<i64>::new()
+        );
+        // The next release's additive migrations: tolerated and named.
+        let mut ahead = known.clone();
+        ahead.extend([newest + 1, newest + 2]);
+        assert_eq!(
+            check_applied(SQLITE, &ahead).unwrap(),
+            vec![newest + 1, newest + 2]
+        );
+        // Version 0 is older than the newest known and unknown: another branch.
+        let mut odd = known.clone();
+        odd.push(0);
+        match check_applied(SQLITE, &odd) {
+            Err(StoreError::UnknownMigration {
+                version: 0,
+                newest_known,
+            }) => assert_eq!(newest_known, newest),
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -189,6 +189,17 @@ impl PgStore {
             .acquire_timeout(options.acquire_timeout)
             .connect_with(connect)
             .await?;
+        // A schema up to a release newer is fine (expand/contract, see migrate.rs).
+        let exists: bool = sqlx::query_scalar("SELECT to_regclass('_sqlx_migrations') IS NOT NULL")
+            .fetch_one(&pool)
+            .await?;
+        if exists {
+            let applied: Vec<i64> =
+                sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version")
+                    .fetch_all(&pool)
+                    .await?;
+            migrate::check_applied(migrate::POSTGRES, &applied)?;
+        }
         // sqlx's migrator takes an advisory lock: coordinators starting together
         // migrate once.
         migrate::migrator(migrate::POSTGRES)

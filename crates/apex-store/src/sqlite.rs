@@ -188,6 +188,23 @@ impl<'r> FromRow<'r, SqliteRow> for WorkerRow {
     }
 }
 
+/// A schema up to a release newer is fine (expand/contract, see migrate.rs).
+async fn check_migrations(pool: &SqlitePool) -> Result<()> {
+    let exists: i64 = sqlx::query_scalar(
+        "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'",
+    )
+    .fetch_one(pool)
+    .await?;
+    if exists > 0 {
+        let applied: Vec<i64> =
+            sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version")
+                .fetch_all(pool)
+                .await?;
+        migrate::check_applied(migrate::SQLITE, &applied)?;
+    }
+    Ok(())
+}
+
 impl SqliteStore {
     pub(crate) async fn connect(url: &str, options: &StoreOptions) -> Result<SqliteStore> {
         let mut base = SqliteConnectOptions::from_str(url)?
@@ -209,6 +226,7 @@ impl SqliteStore {
                 .acquire_timeout(options.acquire_timeout)
                 .connect_with(base)
                 .await?;
+            check_migrations(&pool).await?;
             migrator.run(&pool).await?;
             return Ok(SqliteStore {
                 writer: pool.clone(),
@@ -232,6 +250,7 @@ impl SqliteStore {
                     .pragma("wal_autocheckpoint", "4000"),
             )
             .await?;
+        check_migrations(&writer).await?;
         migrator.run(&writer).await?;
         // WAL is a property of the file now; readers must not try to set it.
         let reader = SqlitePoolOptions::new()

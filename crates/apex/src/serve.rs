@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 use std::time::Duration;
 
 use anyhow::Context;
-use apex_coordinator::{shutdown_signal, Application, Config, StartupError};
+use apex_coordinator::{shutdown_signal, Config, Launch, StartupError};
 use clap::Args;
 
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
@@ -73,7 +73,9 @@ pub fn run(args: ServeArgs) -> CliResult {
         .runtime_err()?;
     runtime.block_on(async move {
         let has_admin = config.admin_token.is_some();
-        let app = match Application::build(config).await {
+        // Listens at once: /healthz answers while the database is opened
+        // (retried with backoff), /readyz turns 200 when it is ready.
+        let app = match Launch::bind(config).await {
             Ok(app) => app,
             // A weak credential is bad input: exit 2 with the reason.
             Err(StartupError::WeakCredential(why)) => {

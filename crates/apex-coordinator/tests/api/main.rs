@@ -8,4 +8,5 @@ mod leases;
 mod openapi;
 mod plots;
 mod run;
+mod startup;
 mod tenancy;

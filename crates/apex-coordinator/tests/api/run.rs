@@ -16,7 +16,7 @@ const POPULATION: usize = 12;
 const GENERATIONS: u32 = 6;
 const SEED: u64 = 7;
 
-fn zdt1_job() -> serde_json::Value {
+pub(crate) fn zdt1_job() -> serde_json::Value {
     json!({
         "name": "zdt1-test",
         "problem": {"name": "zdt1"},
@@ -25,7 +25,7 @@ fn zdt1_job() -> serde_json::Value {
 }
 
 /// (candidate id, objectives, x) of the local run's final front.
-fn local_front() -> Vec<(u64, Vec<f64>, Vec<f64>)> {
+pub(crate) fn local_front() -> Vec<(u64, Vec<f64>, Vec<f64>)> {
     let problem = apex_problems::build("zdt1", &serde_json::Value::Null).expect("zdt1");
     let opt = Nsga2::new(
         problem.spec().clone(),
@@ -46,7 +46,7 @@ fn local_front() -> Vec<(u64, Vec<f64>, Vec<f64>)> {
         .collect()
 }
 
-fn api_front(f: &FrontView) -> Vec<(u64, Vec<f64>, Vec<f64>)> {
+pub(crate) fn api_front(f: &FrontView) -> Vec<(u64, Vec<f64>, Vec<f64>)> {
     f.points
         .iter()
         .map(|p| (p.candidate_id, p.objectives.clone(), p.x.clone()))
@@ -54,7 +54,7 @@ fn api_front(f: &FrontView) -> Vec<(u64, Vec<f64>, Vec<f64>)> {
 }
 
 /// Works until the job is done (or has reached `stop_at_generation`).
-async fn work(
+pub(crate) async fn work(
     app: &TestApp,
     token: &str,
     worker: Uuid,
@@ -104,7 +104,7 @@ async fn finished(app: &TestApp, job: Uuid) -> bool {
     v.status == JobStatus::Completed
 }
 
-async fn wait_completed(app: &TestApp, job: Uuid) {
+pub(crate) async fn wait_completed(app: &TestApp, job: Uuid) {
     for _ in 0..500 {
         if finished(app, job).await {
             return;

@@ -1,0 +1,221 @@
+//! Starting and upgrading: a coordinator that listens before its database
+//! is ready (`Launch`), and one that runs on a schema a release newer than
+//! it knows (expand/contract migrations).
+
+use std::time::{Duration, Instant};
+
+use apex_coordinator::{Launch, StartupError};
+use apex_proto::Role;
+use reqwest::StatusCode;
+
+use crate::helpers::*;
+use crate::run::{api_front, local_front, wait_completed, work, zdt1_job};
+
+// ---- expand/contract ---------------------------------------------------------
+
+/// What the next release's migration might do: only add.
+async fn apply_future_additive_migration(db: &TestDb, engine: Engine) {
+    let checksum = match engine {
+        Engine::Sqlite => "x'00'",
+        Engine::Postgres => "'\\x00'::bytea",
+    };
+    let yes = match engine {
+        Engine::Sqlite => "1",
+        Engine::Postgres => "true",
+    };
+    db.execute(&format!(
+        "INSERT INTO _sqlx_migrations (version, description, success, checksum, execution_time) \
+         VALUES (9001, 'a later release', {yes}, {checksum}, 0)"
+    ))
+    .await;
+    db.execute("ALTER TABLE jobs ADD COLUMN later_release_note TEXT")
+        .await;
+    db.execute("CREATE TABLE later_release_things (id BIGINT PRIMARY KEY, note TEXT)")
+        .await;
+}
+
+async fn runs_a_job_on_a_schema_one_release_newer(db: &TestDb, engine: Engine) {
+    // Today's binary creates the schema, then a later release adds to it.
+    let app = spawn_app(test_config(db)).await;
+    app.stop().await;
+    apply_future_additive_migration(db, engine).await;
+    // Today's binary again (a rollback, or an old pod restarting mid-rollout).
+    let app = spawn_app(test_config(db)).await;
+    let worker_token = app.token("admin", Role::Worker).await;
+    let job = app.submit(ADMIN_TOKEN, &zdt1_job()).await;
+    let w = app.register(&worker_token, "w1").await;
+    work(&app, &worker_token, w, job.id, 1000, None, None).await;
+    wait_completed(&app, job.id).await;
+    assert_eq!(
+        api_front(&app.front(ADMIN_TOKEN, job.id).await),
+        local_front()
+    );
+    app.stop().await;
+}
+
+async fn newer_schema_sqlite(db: &TestDb) {
+    runs_a_job_on_a_schema_one_release_newer(db, Engine::Sqlite).await
+}
+
+async fn newer_schema_postgres(db: &TestDb) {
+    runs_a_job_on_a_schema_one_release_newer(db, Engine::Postgres).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn runs_a_job_on_a_schema_one_release_newer_sqlite() {
+    let db = TestDb::fresh(Engine::Sqlite).await.expect("sqlite");
+    newer_schema_sqlite(&db).await;
+    db.drop_db().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn runs_a_job_on_a_schema_one_release_newer_postgres() {
+    let Some(db) = TestDb::fresh(Engine::Postgres).await else {
+        return;
+    };
+    let outcome = futures_util::FutureExt::catch_unwind(std::panic::AssertUnwindSafe(
+        newer_schema_postgres(&db),
+    ))
+    .await;
+    db.drop_db().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+// ---- listening before the database is ready ----------------------------------
+
+struct Launched {
+    address: String,
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<Result<(), StartupError>>,
+}
+
+async fn launch(database_url: &str) -> Launched {
+    let db_url = database_url.to_owned();
+    let config = apex_coordinator::Config {
+        database_url: db_url,
+        bind: "127.0.0.1:0".into(),
+        admin_token: Some(ADMIN_TOKEN.into()),
+        driver_tick: Duration::from_millis(20),
+        ..apex_coordinator::Config::default()
+    };
+    let app = Launch::bind(config).await.expect("bind");
+    let address = format!("http://127.0.0.1:{}", app.port());
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let handle = tokio::spawn(app.run_until_stopped(async move {
+        let _ = rx.await;
+    }));
+    Launched {
+        address,
+        stop,
+        handle,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn listens_at_once_and_is_not_ready_while_the_database_is_unreachable() {
+    // Nothing listens on port 1: every connection attempt is refused.
+    let started = Instant::now();
+    let app = launch("postgres://postgres@127.0.0.1:1/apex").await;
+    let client = reqwest::Client::new();
+    let health = client
+        .get(format!("{}/healthz", app.address))
+        .send()
+        .await
+        .expect("healthz answers");
+    assert_eq!(health.status(), StatusCode::OK);
+    assert_eq!(health.text().await.unwrap(), "ok\n");
+    let ready = client
+        .get(format!("{}/readyz", app.address))
+        .send()
+        .await
+        .expect("readyz answers");
+    assert!(ready.headers().contains_key(reqwest::header::RETRY_AFTER));
+    let p = expect_problem(ready, StatusCode::SERVICE_UNAVAILABLE).await;
+    assert!(p.detail.contains("database"), "{p:?}");
+    // The API and the metrics need the store: 503 problem+json, no panic.
+    for path in ["/api/v1/jobs", "/metrics", "/"] {
+        let r = client
+            .get(format!("{}{path}", app.address))
+            .bearer_auth(ADMIN_TOKEN)
+            .send()
+            .await
+            .expect("answers");
+        expect_problem(r, StatusCode::SERVICE_UNAVAILABLE).await;
+    }
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "took {:?} to answer",
+        started.elapsed()
+    );
+    // Still retrying a few seconds on (no exit), and it stops when asked.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert!(
+        !app.handle.is_finished(),
+        "gave up on a database that may come back"
+    );
+    let _ = app.stop.send(());
+    let ended = tokio::time::timeout(Duration::from_secs(40), app.handle)
+        .await
+        .expect("stops while retrying")
+        .expect("task");
+    assert!(ended.is_ok(), "{ended:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn turns_ready_once_the_store_is_migrated_and_serves_the_api() {
+    let db = TestDb::fresh(Engine::Sqlite).await.expect("sqlite");
+    let app = launch(&db.url).await;
+    let client = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let r = client
+            .get(format!("{}/readyz", app.address))
+            .send()
+            .await
+            .expect("readyz answers");
+        if r.status() == StatusCode::OK {
+            assert_eq!(r.text().await.unwrap(), "ready\n");
+            break;
+        }
+        assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+        assert!(Instant::now() < deadline, "/readyz never turned 200");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // The whole API on the same socket now.
+    let r = client
+        .post(format!("{}/api/v1/jobs", app.address))
+        .bearer_auth(ADMIN_TOKEN)
+        .json(&zdt1_job())
+        .send()
+        .await
+        .expect("submit");
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let _ = app.stop.send(());
+    let ended = tokio::time::timeout(Duration::from_secs(30), app.handle)
+        .await
+        .expect("stops")
+        .expect("task");
+    assert!(ended.is_ok(), "{ended:?}");
+    db.drop_db().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gives_up_on_a_database_that_cannot_come_right() {
+    // Not a failure that may pass: the error ends the run, promptly.
+    let app = launch("mysql://apex@127.0.0.1/apex").await;
+    let ended = tokio::time::timeout(Duration::from_secs(10), app.handle)
+        .await
+        .expect("gives up at once")
+        .expect("task");
+    match ended {
+        Err(StartupError::Store(apex_store_error)) => {
+            assert!(
+                apex_store_error.to_string().contains("mysql"),
+                "{apex_store_error}"
+            )
+        }
+        other => panic!("{other:?}"),
+    }
+}
