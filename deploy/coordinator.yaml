@@ -29,6 +29,16 @@ spec:
         runAsUser: 10001
         runAsGroup: 10001
       terminationGracePeriodSeconds: 30
+      # One coordinator per node where there are nodes enough, so that a node
+      # drain (which the PodDisruptionBudget paces) or a node failure takes
+      # one of them, not both. On a one-node cluster both still schedule.
+      topologySpreadConstraints:
+        - maxSkew: 1
+          topologyKey: kubernetes.io/hostname
+          whenUnsatisfiable: DoNotSchedule
+          labelSelector:
+            matchLabels:
+              app.kubernetes.io/name: apex-coordinator
       containers:
         - name: coordinator
           image: apex:0.1.0
@@ -49,6 +59,14 @@ spec:
                 secretKeyRef:
                   name: apex-secrets
                   key: APEX_DATABASE_URL
+            # Optional: with it, /metrics needs `Authorization: Bearer <it>`
+            # (set the same token in Prometheus' scrape config).
+            - name: APEX_METRICS_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: apex-secrets
+                  key: APEX_METRICS_TOKEN
+                  optional: true
             - name: RUST_LOG
               valueFrom:
                 configMapKeyRef:
@@ -58,6 +76,17 @@ spec:
             - name: http
               containerPort: 8080
               protocol: TCP
+          # The coordinator listens at once and retries the database with
+          # backoff; /readyz turns 200 once it is connected and migrated. Up
+          # to 5 minutes for that before the kubelet restarts the pod; the
+          # other probes start after it.
+          startupProbe:
+            httpGet:
+              path: /readyz
+              port: http
+            periodSeconds: 5
+            timeoutSeconds: 3
+            failureThreshold: 60
           # /readyz answers 200 only while the database answers: a coordinator
           # that lost it leaves the Service's endpoints.
           readinessProbe:
@@ -72,7 +101,6 @@ spec:
             httpGet:
               path: /healthz
               port: http
-            initialDelaySeconds: 10
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3

@@ -7,6 +7,7 @@ resources:
   - configmap.yaml
   - secret.yaml
   - postgres.yaml
+  - networkpolicy.yaml
   - coordinator.yaml
   - worker.yaml
   - keda-scaledobject.yaml

@@ -31,7 +31,7 @@ spec:
         - name: worker
           image: apex:0.1.0
           # One evaluation thread per requested core.
-          args: ["worker", "--threads", "2", "--grace-s", "20"]
+          args: ["worker", "--threads", "2", "--grace-s", "20", "--alive-file", "/run/apex/alive"]
           env:
             - name: APEX_URL
               valueFrom:
@@ -48,6 +48,19 @@ spec:
                 configMapKeyRef:
                   name: apex-config
                   key: RUST_LOG
+          # No HTTP port to ask: the worker rewrites --alive-file with the
+          # Unix time each time its loop turns (lease requests, retries, and
+          # heartbeats while it evaluates). Older than 120 s: stuck, restart.
+          livenessProbe:
+            exec:
+              command: ["sh", "-c", "test $(( $(date +%s) - $(cat /run/apex/alive) )) -lt 120"]
+            initialDelaySeconds: 10
+            periodSeconds: 30
+            timeoutSeconds: 5
+            failureThreshold: 3
+          volumeMounts:
+            - name: run
+              mountPath: /run/apex
           resources:
             requests:
               cpu: "2"
@@ -60,3 +73,9 @@ spec:
             readOnlyRootFilesystem: true
             capabilities:
               drop: ["ALL"]
+      volumes:
+        # The root filesystem is read-only: the alive file lives here.
+        - name: run
+          emptyDir:
+            medium: Memory
+            sizeLimit: 1Mi

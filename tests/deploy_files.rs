@@ -977,15 +977,19 @@ fn k8s_apex_containers(m: &[(String, Value)]) -> Vec<(String, Value, Value, Invo
                                 )
                             })
                     } else if let Some(r) = v["valueFrom"].get("secretKeyRef") {
-                        keys(m, "Secret", r["name"].as_str().expect("name"))
+                        let found = keys(m, "Secret", r["name"].as_str().expect("name"))
                             .get(r["key"].as_str().expect("key"))
-                            .cloned()
-                            .unwrap_or_else(|| {
-                                panic!(
-                                    "{origin}: {name}: no key {:?} in Secret {:?}",
-                                    r["key"], r["name"]
-                                )
-                            })
+                            .cloned();
+                        // An optional key the example Secret leaves out: unset.
+                        if found.is_none() && r["optional"].as_bool() == Some(true) {
+                            continue;
+                        }
+                        found.unwrap_or_else(|| {
+                            panic!(
+                                "{origin}: {name}: no key {:?} in Secret {:?}",
+                                r["key"], r["name"]
+                            )
+                        })
                     } else {
                         panic!("{origin}: env {name} has neither value nor a known valueFrom")
                     };
@@ -1260,6 +1264,393 @@ fn manifests_use_real_commands_flags_variables_ports_and_images() {
                 );
             }
         }
+    }
+}
+
+// ---------------------------------------------------------------- operations
+
+/// The host address of a compose `ports` entry (`HOST:PUBLISHED:CONTAINER`),
+/// with `${VAR:-default}` read as its default.
+fn published_host(entry: &str) -> String {
+    let host = if let Some(rest) = entry.strip_prefix("${") {
+        let (var, _) = rest.split_once('}').expect("a closing brace");
+        var.split_once(":-")
+            .map(|(_, d)| d)
+            .unwrap_or("")
+            .to_owned()
+    } else {
+        let parts: Vec<&str> = entry.split(':').collect();
+        if parts.len() == 3 {
+            parts[0].to_owned()
+        } else {
+            String::new()
+        }
+    };
+    host
+}
+
+#[test]
+fn compose_publishes_on_loopback_limits_resources_and_keeps_the_password_out_of_the_url() {
+    let c = compose();
+    let example = env_file(".env.example");
+    let apex = compose_apex_services(&c);
+    let Value::Mapping(services) = &c["services"] else {
+        panic!("no services")
+    };
+    for (name, svc) in services {
+        let name = text(name).expect("service name");
+        // Resource limits everywhere.
+        let limits = &svc["deploy"]["resources"]["limits"];
+        assert!(
+            text(&limits["cpus"]).is_some() && text(&limits["memory"]).is_some(),
+            "{name}: no deploy.resources.limits (cpus and memory)"
+        );
+        // Published ports: loopback unless the operator says otherwise.
+        for p in strings(&svc["ports"]) {
+            let host = published_host(&p);
+            assert_eq!(
+                host, "127.0.0.1",
+                "{name}: port {p} is published on {host:?} by default, not 127.0.0.1 only"
+            );
+            if let Some(rest) = p.strip_prefix("${") {
+                let var: String = rest
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                assert_eq!(
+                    example.get(&var).map(String::as_str),
+                    Some("127.0.0.1"),
+                    "{name}: .env.example sets {var} to another address than the default"
+                );
+            }
+        }
+    }
+    let coordinators: Vec<&(String, Value, Invocation)> =
+        apex.iter().filter(|a| a.2.sub() == "serve").collect();
+    for (name, _, inv) in &coordinators {
+        // The password is not in the URL: PGPASSWORD carries it.
+        let url = inv
+            .env
+            .get("APEX_DATABASE_URL")
+            .cloned()
+            .flatten()
+            .expect("APEX_DATABASE_URL");
+        let userinfo = url
+            .split_once("://")
+            .and_then(|(_, rest)| rest.split_once('@'))
+            .map(|(u, _)| u)
+            .unwrap_or_default();
+        assert!(
+            !userinfo.contains(':') && !url.contains("PASSWORD"),
+            "{name}: the database URL holds the password ({url}); pass it as PGPASSWORD"
+        );
+        let pw = inv.env.get("PGPASSWORD").cloned().flatten();
+        assert!(
+            pw.as_deref()
+                .is_some_and(|p| p.contains("${POSTGRES_PASSWORD")),
+            "{name}: PGPASSWORD is not the database's POSTGRES_PASSWORD: {pw:?}"
+        );
+        assert!(
+            help("serve").contains("PGPASSWORD"),
+            "`apex serve --help` does not say it reads PGPASSWORD"
+        );
+    }
+    for (name, svc, inv) in apex.iter().filter(|a| a.2.sub() == "worker") {
+        // Threads from the environment, and as many CPUs.
+        let threads = inv
+            .flag("--threads")
+            .unwrap_or_else(|| panic!("{name}: no --threads (it would take every host core)"));
+        assert!(
+            threads.starts_with("${") && threads.contains(":-"),
+            "{name}: --threads {threads} is not taken from the environment (${{VAR:-default}})"
+        );
+        let var: String = threads[2..]
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        let n: usize = example
+            .get(&var)
+            .unwrap_or_else(|| panic!(".env.example does not set {var}"))
+            .parse()
+            .unwrap_or_else(|e| panic!(".env.example {var}: {e}"));
+        assert!(n >= 1);
+        assert_eq!(
+            text(&svc["deploy"]["resources"]["limits"]["cpus"]).as_deref(),
+            Some(threads.as_str()),
+            "{name}: the CPU limit is not the thread count"
+        );
+        // Waits for healthy coordinators, each of which has a health check.
+        for (cname, csvc, _) in &coordinators {
+            assert_eq!(
+                svc["depends_on"][cname.as_str()]["condition"].as_str(),
+                Some("service_healthy"),
+                "{name}: does not wait for a healthy {cname}"
+            );
+            assert!(
+                !csvc["healthcheck"]["test"].is_null(),
+                "{cname}: no health check to wait for"
+            );
+        }
+        // Its own health check reads the --alive-file it writes.
+        let alive = inv
+            .flag("--alive-file")
+            .unwrap_or_else(|| panic!("{name}: no --alive-file for its health check"));
+        let hc = strings(&svc["healthcheck"]["test"]).join(" ");
+        assert!(
+            hc.contains(&alive),
+            "{name}: the health check does not read {alive}: {hc}"
+        );
+    }
+}
+
+/// Does `selector` (matchLabels) select a pod with `labels`?
+fn selects(selector: &Value, labels: &Value) -> bool {
+    let Value::Mapping(sel) = &selector["matchLabels"] else {
+        return false;
+    };
+    !sel.is_empty() && sel.iter().all(|(k, v)| &labels[k] == v)
+}
+
+#[test]
+fn kubernetes_spreads_coordinators_waits_for_their_start_and_fences_the_database() {
+    let m = manifests();
+    let apex = k8s_apex_containers(&m);
+    let (origin, dep, c, _) = apex
+        .iter()
+        .find(|a| a.3.sub() == "serve")
+        .expect("a coordinator");
+    let pod_labels = &dep["spec"]["template"]["metadata"]["labels"];
+    let pod = &dep["spec"]["template"]["spec"];
+    // Over nodes: a hard topology spread (or required anti-affinity) on the
+    // node name, selecting the coordinators themselves.
+    let spread = match &pod["topologySpreadConstraints"] {
+        Value::Sequence(cs) => cs.iter().any(|t| {
+            t["topologyKey"] == "kubernetes.io/hostname"
+                && t["whenUnsatisfiable"] == "DoNotSchedule"
+                && t["maxSkew"].as_u64() == Some(1)
+                && selects(&t["labelSelector"], pod_labels)
+        }),
+        _ => false,
+    };
+    let anti = match &pod["affinity"]["podAntiAffinity"]
+        ["requiredDuringSchedulingIgnoredDuringExecution"]
+    {
+        Value::Sequence(rs) => rs.iter().any(|r| {
+            r["topologyKey"] == "kubernetes.io/hostname" && selects(&r["labelSelector"], pod_labels)
+        }),
+        _ => false,
+    };
+    assert!(
+        spread || anti,
+        "{origin}: the coordinators are not spread over nodes"
+    );
+    // The disruption budget covers them.
+    assert!(
+        of_kind(&m, "PodDisruptionBudget")
+            .iter()
+            .any(|p| selects(&p["spec"]["selector"], pod_labels)),
+        "{origin}: no PodDisruptionBudget"
+    );
+    // A startup probe on /readyz holds the liveness probe off while the
+    // database is opened (the coordinator listens at once).
+    let sp = &c["startupProbe"];
+    assert_eq!(
+        sp["httpGet"]["path"].as_str(),
+        Some("/readyz"),
+        "{origin}: no startupProbe on /readyz"
+    );
+    let budget =
+        sp["periodSeconds"].as_u64().unwrap_or(10) * sp["failureThreshold"].as_u64().unwrap_or(3);
+    assert!(
+        budget >= 60,
+        "{origin}: the startup probe gives the database only {budget} s"
+    );
+
+    // The worker: a liveness probe that reads the file it writes, on a
+    // writable volume (the root filesystem is read-only).
+    let (worigin, _, wc, winv) = apex
+        .iter()
+        .find(|a| a.3.sub() == "worker")
+        .expect("a worker");
+    let alive = winv
+        .flag("--alive-file")
+        .unwrap_or_else(|| panic!("{worigin}: no --alive-file"));
+    let probe = strings(&wc["livenessProbe"]["exec"]["command"]).join(" ");
+    assert!(
+        probe.contains(&alive),
+        "{worigin}: the liveness probe does not read {alive}: {probe}"
+    );
+    let Value::Sequence(mounts) = &wc["volumeMounts"] else {
+        panic!("{worigin}: no volume for the alive file")
+    };
+    assert!(
+        mounts.iter().any(|v| v["mountPath"]
+            .as_str()
+            .is_some_and(|p| alive.starts_with(&format!("{}/", p.trim_end_matches('/'))))),
+        "{worigin}: {alive} is on the read-only root filesystem"
+    );
+
+    // The database answers only the coordinators (and KEDA's operator).
+    let pg_labels =
+        &kind_named(&m, "StatefulSet", "postgres")["spec"]["template"]["metadata"]["labels"];
+    let worker_labels = &apex
+        .iter()
+        .find(|a| a.3.sub() == "worker")
+        .expect("worker")
+        .1["spec"]["template"]["metadata"]["labels"];
+    let policies: Vec<&Value> = of_kind(&m, "NetworkPolicy")
+        .into_iter()
+        .filter(|p| selects(&p["spec"]["podSelector"], pg_labels))
+        .collect();
+    assert_eq!(policies.len(), 1, "one NetworkPolicy on the database pods");
+    let np = policies[0];
+    assert!(
+        strings(&np["spec"]["policyTypes"]).contains(&"Ingress".to_owned()),
+        "the database's NetworkPolicy does not restrict ingress"
+    );
+    let Value::Sequence(rules) = &np["spec"]["ingress"] else {
+        panic!("the database's NetworkPolicy has no ingress rules (it would deny all)")
+    };
+    let mut coordinators_allowed = false;
+    for rule in rules {
+        let Value::Sequence(from) = &rule["from"] else {
+            panic!("an ingress rule without `from` admits everyone: {rule:?}")
+        };
+        for peer in from {
+            if peer["namespaceSelector"].is_null() {
+                // A peer in the namespace: only the coordinators.
+                assert!(
+                    !selects(&peer["podSelector"], worker_labels)
+                        && !peer["podSelector"].is_null()
+                        && selects(&peer["podSelector"], pod_labels),
+                    "the database admits other pods than the coordinators: {peer:?}"
+                );
+                coordinators_allowed = true;
+            } else {
+                // Another namespace (KEDA): narrowed to named pods.
+                assert!(
+                    !peer["podSelector"].is_null(),
+                    "the database admits a whole namespace: {peer:?}"
+                );
+            }
+        }
+        let Value::Sequence(ports) = &rule["ports"] else {
+            panic!("an ingress rule without ports: {rule:?}")
+        };
+        assert!(ports.iter().all(|p| p["port"].as_u64() == Some(5432)));
+    }
+    assert!(
+        coordinators_allowed,
+        "the coordinators cannot reach the database"
+    );
+}
+
+/// Replaces `from` by `to` in every string of a command.
+fn with_path(cmd: &[String], from: &str, to: &str) -> Vec<String> {
+    cmd.iter().map(|a| a.replace(from, to)).collect()
+}
+
+#[test]
+fn worker_liveness_checks_pass_on_a_working_worker_and_fail_on_a_stale_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let m = manifests();
+    let apex = k8s_apex_containers(&m);
+    let (_, _, wc, winv) = apex
+        .iter()
+        .find(|a| a.3.sub() == "worker")
+        .expect("a worker");
+    let k8s_alive = winv.flag("--alive-file").expect("--alive-file");
+    let k8s_probe = strings(&wc["livenessProbe"]["exec"]["command"]);
+    let (_, wsvc, cinv) = compose_apex_services(&compose())
+        .into_iter()
+        .find(|a| a.2.sub() == "worker")
+        .expect("a compose worker");
+    let compose_alive = cinv.flag("--alive-file").expect("--alive-file");
+    let compose_check: Vec<String> = strings(&wsvc["healthcheck"]["test"])
+        .into_iter()
+        .skip_while(|a| a == "CMD")
+        .collect();
+    // A coordinator on SQLite and a worker started with the manifest's
+    // arguments (--alive-file moved to a temporary folder).
+    let db = format!("sqlite://{}?mode=rwc", dir.path().join("apex.db").display());
+    let worker_token = "deploy-files-worker-0123456789abcdef0123456789".to_owned();
+    let (_serve, addr) = start_serve(
+        "serve-alive",
+        &["serve".to_owned()],
+        &[
+            ("APEX_DATABASE_URL", db),
+            ("APEX_WORKER_TOKEN", worker_token.clone()),
+        ],
+        dir.path(),
+    );
+    let alive = dir.path().join("alive");
+    let alive_s = alive.to_str().expect("path").to_owned();
+    let mut args = with_path(&winv.args, &k8s_alive, &alive_s);
+    args.extend(["--coordinator".to_owned(), format!("http://{addr}")]);
+    args.extend(["--lease-wait-ms".to_owned(), "200".to_owned()]);
+    let mut cmd = Command::new(APEX);
+    cmd.args(&args)
+        .env("APEX_TOKEN", &worker_token)
+        .env_remove("APEX_URL");
+    let mut worker = Proc::spawn("worker-alive", cmd, &dir.path().join("worker.stderr"));
+    let run = |check: &[String]| -> bool {
+        let (prog, rest) = check.split_first().expect("a command");
+        Command::new(prog)
+            .args(rest)
+            .stderr(std::process::Stdio::null())
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    };
+    let checks = [
+        (
+            "deploy/worker.yaml livenessProbe",
+            with_path(&k8s_probe, &k8s_alive, &alive_s),
+        ),
+        (
+            "docker-compose.yml worker healthcheck",
+            with_path(&compose_check, &compose_alive, &alive_s),
+        ),
+    ];
+    let start = Instant::now();
+    while !checks.iter().all(|(_, c)| run(c)) {
+        assert!(
+            worker.exited().is_none(),
+            "the worker exited{}",
+            worker.log_tail(20)
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the liveness checks do not pass on a working worker ({:?}){}",
+            std::fs::read_to_string(&alive),
+            worker.log_tail(20)
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // The worker keeps the file fresh while it waits for work.
+    let first = std::fs::read_to_string(&alive).expect("alive file");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&alive).expect("alive file") == first {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the worker does not rewrite its alive file"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(worker);
+    // A worker whose loop stopped turning (here: gone) leaves a stale file.
+    let stale = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .as_secs()
+        - 600;
+    std::fs::write(&alive, format!("{stale}\n")).expect("write");
+    for (origin, c) in &checks {
+        assert!(!run(c), "{origin}: passes on a file 10 minutes old: {c:?}");
+    }
+    std::fs::remove_file(&alive).expect("remove");
+    for (origin, c) in &checks {
+        assert!(!run(c), "{origin}: passes without the file: {c:?}");
     }
 }
 

@@ -157,7 +157,7 @@ pub fn from_store_role(r: apex_store::Role) -> Role {
 }
 
 /// Equal length and bytes, in time independent of where they differ.
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+pub(crate) fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     if a.len() != b.len() {
         return false;
     }

@@ -16,6 +16,10 @@ pub struct Config {
     /// admin team, so it serves every team's jobs. Lets a deployment hand
     /// workers a secret without an `apex token create` round trip.
     pub worker_token: Option<String>,
+    /// `APEX_METRICS_TOKEN`: when set, `GET /metrics` answers only a request
+    /// with `Authorization: Bearer <it>` (401 otherwise); unset, `/metrics`
+    /// is open, as Prometheus scrapes it by default.
+    pub metrics_token: Option<String>,
     /// How long a lease lasts unless a heartbeat extends it.
     pub lease_duration: Duration,
     /// How often workers are asked to heartbeat.
@@ -46,6 +50,7 @@ impl Default for Config {
             bind: "127.0.0.1:8080".into(),
             admin_token: None,
             worker_token: None,
+            metrics_token: None,
             lease_duration: Duration::from_secs(60),
             heartbeat_interval: Duration::from_secs(10),
             driver_tick: Duration::from_millis(150),
@@ -111,6 +116,7 @@ impl Config {
         for (name, token) in [
             ("APEX_ADMIN_TOKEN", &self.admin_token),
             ("APEX_WORKER_TOKEN", &self.worker_token),
+            ("APEX_METRICS_TOKEN", &self.metrics_token),
         ] {
             if let Some(why) = token.as_deref().and_then(weak_credential) {
                 return Err(format!("{name} is refused: {why}"));

@@ -855,7 +855,8 @@ pub async fn list_workers(
                     } else {
                         u64::try_from(w.evaluations).unwrap_or(0)
                     },
-                    evaluations_per_s: if anonymous {
+                    // A lost worker evaluates nothing now, whatever its average was.
+                    evaluations_per_s: if anonymous || !w.alive {
                         0.0
                     } else {
                         evaluations_per_s(w.evaluations, w.registered_at, w.last_seen_at)

@@ -112,7 +112,13 @@ pub fn router(state: AppState) -> Router {
         .merge(apex_dashboard::router())
         .route("/healthz", get(routes::healthz))
         .route("/readyz", get(routes::readyz))
-        .route("/metrics", get(routes::metrics))
+        .route(
+            "/metrics",
+            get(routes::metrics).route_layer(axum::middleware::from_fn_with_state(
+                state.clone(),
+                metrics_token,
+            )),
+        )
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
         .layer(DefaultBodyLimit::max(apex_proto::MAX_BODY_BYTES))
@@ -148,6 +154,37 @@ async fn grants_first(
         .waiting
         .grants_first(crate::waiting::GRANTS_FIRST_MAX)
         .await;
+    next.run(request).await
+}
+
+/// With `APEX_METRICS_TOKEN` set, `/metrics` answers only a request that
+/// presents it as a bearer token: 401 problem+json otherwise.
+async fn metrics_token(
+    axum::extract::State(state): axum::extract::State<AppState>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    if let Some(expected) = &state.config.metrics_token {
+        let presented = request
+            .headers()
+            .get(axum::http::header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(crate::auth::bearer_secret);
+        let ok = presented
+            .is_some_and(|p| crate::auth::constant_time_eq(p.as_bytes(), expected.as_bytes()));
+        if !ok {
+            let mut response = crate::ApiError::unauthorized(
+                "/metrics needs the metrics token (APEX_METRICS_TOKEN) as a bearer token",
+            )
+            .into_response();
+            response.headers_mut().insert(
+                axum::http::header::WWW_AUTHENTICATE,
+                axum::http::HeaderValue::from_static("Bearer realm=\"apex metrics\""),
+            );
+            return response;
+        }
+    }
     next.run(request).await
 }
 

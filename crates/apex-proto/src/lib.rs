@@ -420,7 +420,8 @@ pub struct WorkerView {
     pub threads: u32,
     pub alive: bool,
     pub evaluations: u64,
-    /// Average accepted results per second between registering and last seen.
+    /// Average accepted results per second between registering and last
+    /// seen; 0 for a worker that is not alive.
     #[serde(default)]
     pub evaluations_per_s: f64,
     pub last_seen_ms: i64,

@@ -83,6 +83,11 @@ pub struct WorkerConfig {
     pub request_timeout: Duration,
     /// The problems this worker evaluates.
     pub registry: Registry,
+    /// A file the worker rewrites with the current Unix time [s] each time
+    /// its control loop turns — every lease request, backoff and heartbeat,
+    /// including while a batch is evaluated — for a liveness check that
+    /// has no HTTP port to ask (`apex worker --alive-file`).
+    pub alive_file: Option<std::path::PathBuf>,
 }
 
 impl WorkerConfig {
@@ -104,6 +109,7 @@ impl WorkerConfig {
             backoff_max: Duration::from_secs(5),
             request_timeout: Duration::from_secs(30),
             registry: Registry::builtin(),
+            alive_file: None,
         }
     }
 
@@ -319,8 +325,22 @@ impl Worker {
         self.sleep_or_stop(d).await
     }
 
+    /// Writes the alive file (see [`WorkerConfig::alive_file`]); a failure
+    /// is logged, never fatal.
+    fn touch_alive(&self) {
+        if let Some(path) = &self.cfg.alive_file {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            if let Err(e) = std::fs::write(path, format!("{now}\n")) {
+                warn!(path = %path.display(), "cannot write the alive file: {e}");
+            }
+        }
+    }
+
     async fn run_loop(&mut self) -> Result<(), WorkerError> {
         loop {
+            self.touch_alive();
             if self.stopping() {
                 return Ok(());
             }
@@ -556,6 +576,7 @@ impl Worker {
                     }
                 },
                 _ = ticker.tick() => {
+                    self.touch_alive();
                     match self.heartbeat(worker_id, Some(lease_id)).await? {
                         HeartbeatOutcome::Extended | HeartbeatOutcome::Failed => {}
                         HeartbeatOutcome::Lost | HeartbeatOutcome::Unknown => {

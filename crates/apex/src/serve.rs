@@ -13,8 +13,10 @@ use crate::cli_error::{CliResult, InputContext, RuntimeContext};
 #[command(after_help = "Environment:\n  \
     APEX_ADMIN_TOKEN   the admin token (never taken from the command line; at least 32\n                     characters, not an example value: `openssl rand -hex 32`)\n  \
     APEX_WORKER_TOKEN  a fleet-wide worker token: role worker, serves every team's jobs\n                     (the same rules)\n  \
+    APEX_METRICS_TOKEN when set, GET /metrics needs it as a bearer token (the same rules);\n                     unset, /metrics is open\n  \
     APEX_DATABASE_URL  default of --database\n  \
-    APEX_BIND          default of --bind")]
+    APEX_BIND          default of --bind\n  \
+    PGPASSWORD         the PostgreSQL password when the URL has none (so that `@`, `/`\n                     or `:` in it cannot break the URL); also PGUSER, PGHOST, PGSSLMODE…")]
 pub struct ServeArgs {
     /// Database URL: `sqlite://apex.db?mode=rwc` (one file) or `postgres://user@host/db`.
     #[arg(
@@ -43,6 +45,9 @@ pub fn run(args: ServeArgs) -> CliResult {
     let worker_token = std::env::var("APEX_WORKER_TOKEN")
         .ok()
         .filter(|t| !t.trim().is_empty());
+    let metrics_token = std::env::var("APEX_METRICS_TOKEN")
+        .ok()
+        .filter(|t| !t.trim().is_empty());
     if args.lease_ms == 0 || args.heartbeat_ms == 0 {
         return Err(anyhow::anyhow!(
             "--lease-ms and --heartbeat-ms must be positive"
@@ -54,6 +59,7 @@ pub fn run(args: ServeArgs) -> CliResult {
         bind: args.bind,
         admin_token,
         worker_token,
+        metrics_token,
         lease_duration: Duration::from_millis(args.lease_ms),
         heartbeat_interval: Duration::from_millis(args.heartbeat_ms),
         ..Config::default()

@@ -37,6 +37,12 @@ pub struct WorkerArgs {
     /// Long-poll wait of a lease request [ms].
     #[arg(long, default_value_t = 10_000)]
     pub lease_wait_ms: u64,
+    /// Rewrite FILE with the current Unix time [s] whenever the worker's
+    /// control loop turns (each lease request, retry and heartbeat, also
+    /// while a batch is evaluated): a liveness check reads it, e.g.
+    /// `test $(( $(date +%s) - $(cat FILE) )) -lt 120`.
+    #[arg(long, value_name = "FILE")]
+    pub alive_file: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: WorkerArgs) -> CliResult {
@@ -68,6 +74,16 @@ pub fn run(args: WorkerArgs) -> CliResult {
     }
     config.shutdown_grace = Duration::from_secs_f64(args.grace_s);
     config.lease_wait = Duration::from_millis(args.lease_wait_ms);
+    if let Some(path) = args.alive_file {
+        // Bad input now rather than a warning per loop later.
+        std::fs::write(&path, "0\n").map_err(|e| {
+            CliError::Input(anyhow!(
+                "--alive-file {}: cannot write it: {e}",
+                path.display()
+            ))
+        })?;
+        config.alive_file = Some(path);
+    }
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

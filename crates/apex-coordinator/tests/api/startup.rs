@@ -219,3 +219,107 @@ async fn gives_up_on_a_database_that_cannot_come_right() {
         other => panic!("{other:?}"),
     }
 }
+
+// ---- /metrics behind a token -------------------------------------------------
+
+const METRICS_TOKEN: &str = "test-metrics-token-0123456789abcdef0123456789";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_answer_only_the_metrics_token_when_one_is_set() {
+    let db = TestDb::fresh(Engine::Sqlite).await.expect("sqlite");
+    let mut config = test_config(&db);
+    config.metrics_token = Some(METRICS_TOKEN.into());
+    let app = spawn_app(config).await;
+    let metrics = format!("{}/metrics", app.address);
+    // No token, a wrong one, another valid credential: 401 problem+json.
+    for token in [None, Some("wrong-token"), Some(ADMIN_TOKEN)] {
+        let mut r = app.client.get(&metrics);
+        if let Some(t) = token {
+            r = r.bearer_auth(t);
+        }
+        let r = r.send().await.expect("GET /metrics");
+        assert!(
+            r.headers().contains_key(reqwest::header::WWW_AUTHENTICATE),
+            "{token:?}"
+        );
+        let p = expect_problem(r, StatusCode::UNAUTHORIZED).await;
+        assert!(p.detail.contains("APEX_METRICS_TOKEN"), "{p:?}");
+    }
+    let r = app
+        .client
+        .get(&metrics)
+        .bearer_auth(METRICS_TOKEN)
+        .send()
+        .await
+        .expect("GET /metrics");
+    assert_eq!(r.status(), StatusCode::OK);
+    assert!(r.text().await.unwrap().contains("apex_queue_depth"));
+    // The probes stay open.
+    for path in ["/healthz", "/readyz"] {
+        let r = app
+            .client
+            .get(format!("{}{path}", app.address))
+            .send()
+            .await
+            .expect("probe");
+        assert_eq!(r.status(), StatusCode::OK, "{path}");
+    }
+    app.stop().await;
+
+    // Without the setting /metrics is open (Prometheus' default scrape).
+    let app = spawn_app(test_config(&db)).await;
+    let r = app
+        .client
+        .get(format!("{}/metrics", app.address))
+        .send()
+        .await
+        .expect("GET /metrics");
+    assert_eq!(r.status(), StatusCode::OK);
+    app.stop().await;
+
+    // A weak metrics token is refused like a weak admin token.
+    let mut config = test_config(&db);
+    config.metrics_token = Some("short".into());
+    match apex_coordinator::Application::build(config).await {
+        Err(StartupError::WeakCredential(why)) => {
+            assert!(why.contains("APEX_METRICS_TOKEN"), "{why}")
+        }
+        Ok(_) => panic!("a weak metrics token was accepted"),
+        Err(e) => panic!("{e}"),
+    }
+    db.drop_db().await;
+}
+
+// ---- workers -------------------------------------------------------------------
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lost_worker_shows_no_rate() {
+    let db = TestDb::fresh(Engine::Sqlite).await.expect("sqlite");
+    let app = spawn_app(test_config(&db)).await;
+    let worker_token = app.token("admin", Role::Worker).await;
+    let job = app.submit(ADMIN_TOKEN, &zdt1_job()).await;
+    let w = app.register(&worker_token, "w1").await;
+    let grant = app
+        .lease(&worker_token, w, 1000, 1000)
+        .await
+        .expect("a lease");
+    let r = app
+        .report_raw(&worker_token, w, grant.lease_id, evaluate(&grant))
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    // Registered 10 minutes ago, last seen 5 minutes ago: lost, with an
+    // average rate over its life that is not zero.
+    db.execute(
+        "UPDATE workers SET registered_at = registered_at - 600000, \
+         last_seen_at = last_seen_at - 300000",
+    )
+    .await;
+    let workers: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
+    let view = workers.iter().find(|v| v.id == w).expect("the worker");
+    assert!(!view.alive, "{view:?}");
+    assert!(view.evaluations > 0, "{view:?}");
+    assert_eq!(view.evaluations_per_s, 0.0, "{view:?}");
+    let _ = job;
+    app.stop().await;
+    db.drop_db().await;
+}
