@@ -269,6 +269,7 @@ impl Client {
                 name: name.to_owned(),
                 problems: vec!["zdt1".into()],
                 threads: 1,
+                worker_id: None,
             })
             .send()
             .await

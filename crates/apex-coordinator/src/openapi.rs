@@ -231,6 +231,15 @@ pub const ROUTES: &[Route] = &[
         response: Response::Json("LeaseGrant"),
     },
     Route {
+        method: "delete",
+        path: "/api/v1/workers/{id}",
+        summary: "Deregister a cleanly stopped worker with its finished leases (still holding a lease: 409)",
+        roles: WORKER,
+        request: None,
+        status: 204,
+        response: Response::Empty,
+    },
+    Route {
         method: "post",
         path: "/api/v1/workers/{id}/heartbeat",
         summary: "The worker is alive; extend these leases",
@@ -488,6 +497,8 @@ fn operation(r: &Route) -> Value {
         || r.path.ends_with("/pause")
         || r.path.ends_with("/resume")
         || (r.method == "delete" && r.path == "/api/v1/jobs/{id}")
+        || (r.method == "delete" && r.path == "/api/v1/workers/{id}")
+        || (r.method == "post" && r.path == "/api/v1/workers")
     {
         responses.insert(
             "409".into(),
@@ -535,7 +546,7 @@ fn samples() -> Vec<(&'static str, &'static str, Value)> {
         ("EvaluationView", "one candidate; status pending, leased or done", v(serde_json::to_value(EvaluationView { job_id: id, candidate_id: 7, generation: 0, x: vec![0.5], status: "done".into(), evaluation: Some(evaluation.clone()) }))),
         ("Evaluation", "objectives (minimised), total violation (0 = feasible), metrics, failure reason; non-finite numbers as strings", v(serde_json::to_value(&evaluation))),
         ("ProgressEvent", "data of an SSE `progress` event", v(serde_json::to_value(ProgressEvent { job_id: id, status: JobStatus::Running, generation: 3, evaluations: 400, budget_evaluations: 5100, hypervolume: Some(0.6) }))),
-        ("WorkerRegistration", "`POST /workers`", v(serde_json::to_value(WorkerRegistration { name: "w1".into(), problems: vec!["zdt1".into()], threads: 8 }))),
+        ("WorkerRegistration", "`POST /workers`", v(serde_json::to_value(WorkerRegistration { name: "w1".into(), problems: vec!["zdt1".into()], threads: 8, worker_id: Some(id) }))),
         ("WorkerRegistered", "the worker's id, the lease length and the heartbeat period", v(serde_json::to_value(WorkerRegistered { worker_id: id, lease_ms: 60000, heartbeat_ms: 10000 }))),
         ("WorkerView", "a worker as `GET /workers` shows it; `fleet`: the admin team's, serving every team (shown to other teams as `fleet`, without counts)", v(serde_json::to_value(WorkerView { id, name: "w1".into(), fleet: false, problems: vec!["zdt1".into()], threads: 8, alive: true, evaluations: 10, evaluations_per_s: 2.5, last_seen_ms: 0 }))),
         ("LeaseRequest", "max_candidates in [1, 1000], wait_ms at most 60000", v(serde_json::to_value(LeaseRequest { max_candidates: 10, wait_ms: 1000 }))),

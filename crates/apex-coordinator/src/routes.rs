@@ -461,10 +461,28 @@ pub async fn register_worker(
     // The worker belongs to the credential that registers it: only the
     // same credential may lease, heartbeat, report or release as it.
     let owner = caller.worker_owner();
-    let id = state
-        .store
-        .register_worker(&reg.name, &problems, reg.threads, &owner, now_ms())
-        .await?;
+    let id = match reg.worker_id {
+        // A restarted worker keeping its identity (see `WorkerRegistration`).
+        Some(id) => {
+            state
+                .store
+                .register_worker_as(
+                    WorkerId(id),
+                    &reg.name,
+                    &problems,
+                    reg.threads,
+                    &owner,
+                    now_ms(),
+                )
+                .await?
+        }
+        None => {
+            state
+                .store
+                .register_worker(&reg.name, &problems, reg.threads, &owner, now_ms())
+                .await?
+        }
+    };
     if let Ok(mut m) = state.workers.lock() {
         m.insert(
             id,
@@ -482,6 +500,26 @@ pub async fn register_worker(
             heartbeat_ms: state.config.heartbeat_ms(),
         }),
     ))
+}
+
+/// `DELETE /workers/{id}`: a cleanly stopped worker of the caller's
+/// credential goes from the list at once (not "lost" for a minute).
+pub async fn deregister_worker(
+    State(state): State<AppState>,
+    caller: Caller,
+    Path(id): Path<String>,
+) -> ApiResult<StatusCode> {
+    caller.require_worker()?;
+    let worker = worker_id(&id)?;
+    own_worker(&state, &caller, worker).await?;
+    state
+        .store
+        .deregister_worker(worker, &caller.worker_owner(), now_ms())
+        .await?;
+    if let Ok(mut m) = state.workers.lock() {
+        m.remove(&worker);
+    }
+    Ok(StatusCode::NO_CONTENT)
 }
 
 /// The problems of one of the caller's own workers. A worker another

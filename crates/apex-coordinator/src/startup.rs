@@ -86,6 +86,10 @@ pub fn router(state: AppState) -> Router {
             "/workers",
             post(routes::register_worker).get(routes::list_workers),
         )
+        .route(
+            "/workers/{id}",
+            axum::routing::delete(routes::deregister_worker),
+        )
         .route("/workers/{id}/lease", post(routes::lease))
         .route("/workers/{id}/heartbeat", post(routes::heartbeat))
         .route(

@@ -26,6 +26,7 @@
 //! | POST | `/workers` | [`WorkerRegistration`] → [`WorkerRegistered`] | worker |
 //! | POST | `/workers/{id}/lease` | [`LeaseRequest`] → [`LeaseGrant`] (200) or 204 after the wait | worker |
 //! | POST | `/workers/{id}/heartbeat` | [`Heartbeat`] → [`HeartbeatAck`] | worker |
+//! | DELETE | `/workers/{id}` | → 204: a cleanly stopped worker deregisters (holding a lease: 409) | worker (the registering credential) |
 //! | POST | `/leases/{id}/report` | [`ReportRequest`] → [`ReportAck`] | worker (holder) |
 //! | POST | `/leases/{id}/release` | [`ReleaseRequest`] → [`ReleaseAck`] | worker (holder) |
 //! | GET | `/workers` | → `Vec<`[`WorkerView`]`>`: the team's own workers, and the fleet's as anonymous capacity | viewer+ |
@@ -319,6 +320,13 @@ pub struct WorkerRegistration {
     /// Problem names this worker can evaluate.
     pub problems: Vec<String>,
     pub threads: u32,
+    /// The id to register under, chosen by the worker and kept across its
+    /// restarts (`apex up` keeps one in its data folder): a known id of the
+    /// same credential starts a new session of that worker instead of a new
+    /// row; one registered by another credential is refused (409). Absent:
+    /// the coordinator picks a new id.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worker_id: Option<Uuid>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -746,6 +746,35 @@ impl Store {
         dispatch!(self.register_worker(name, problems, threads, owner, now))
     }
 
+    /// Registers a worker under an id it chose (kept across its restarts):
+    /// a new row, or a new session of the caller's own worker of that id
+    /// (name, problems, threads, registration time; its counts start
+    /// again). [`StoreError::Conflict`] if another credential registered it.
+    pub async fn register_worker_as(
+        &self,
+        worker: WorkerId,
+        name: &str,
+        problems: &[String],
+        threads: u32,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<WorkerId> {
+        validate::owner(owner)?;
+        dispatch!(self.register_worker_as(worker, name, problems, threads, owner, now))
+    }
+
+    /// Removes a cleanly stopped worker of `owner` (and its finished
+    /// leases). [`StoreError::NotFound`] for an unknown or another
+    /// credential's worker, [`StoreError::Conflict`] while it holds a lease.
+    pub async fn deregister_worker(
+        &self,
+        worker: WorkerId,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<()> {
+        dispatch!(self.deregister_worker(worker, owner, now))
+    }
+
     /// One worker (alive when seen within `alive_window_ms` before `now`).
     pub async fn worker(
         &self,

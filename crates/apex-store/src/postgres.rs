@@ -1416,6 +1416,92 @@ impl PgStore {
         Ok(worker)
     }
 
+    pub(crate) async fn register_worker_as(
+        &self,
+        worker: WorkerId,
+        name: &str,
+        problems: &[String],
+        threads: u32,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<WorkerId> {
+        let problems = validate::worker(name, problems)?;
+        // A known id of the same credential: a new session of that worker
+        // (counts start again); of another credential: refused.
+        let n = sqlx::query(
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
+             team_id, credential) VALUES ($1, $2, $3, $4, $5, $5, $6, $7) \
+             ON CONFLICT (id) DO UPDATE SET name = excluded.name, problems = excluded.problems, \
+             threads = excluded.threads, registered_at = excluded.registered_at, \
+             last_seen_at = excluded.last_seen_at, evaluations = 0 \
+             WHERE workers.team_id IS NOT DISTINCT FROM excluded.team_id \
+             AND workers.credential IS NOT DISTINCT FROM excluded.credential",
+        )
+        .bind(worker.0)
+        .bind(name)
+        .bind(problems)
+        .bind(i64::from(threads))
+        .bind(now)
+        .bind(owner.team.0)
+        .bind(&owner.credential)
+        .execute(&self.pool)
+        .await
+        .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?
+        .rows_affected();
+        if n == 0 {
+            return Err(worker_taken());
+        }
+        Ok(worker)
+    }
+
+    pub(crate) async fn deregister_worker(
+        &self,
+        worker: WorkerId,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<()> {
+        let mut tx = self.begin().await?;
+        let found: Option<(Option<Uuid>, Option<String>)> =
+            sqlx::query_as("SELECT team_id, credential FROM workers WHERE id = $1 FOR UPDATE")
+                .bind(worker.0)
+                .fetch_optional(&mut *tx)
+                .await?;
+        match found {
+            None => return Err(StoreError::NotFound { what: "worker" }),
+            Some((team, credential))
+                if team != Some(owner.team.0)
+                    || credential.as_deref() != Some(owner.credential.as_str()) =>
+            {
+                return Err(StoreError::NotFound { what: "worker" })
+            }
+            Some(_) => {}
+        }
+        let active: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM leases WHERE worker_id = $1 AND state = 'active' AND expires_at > $2",
+        )
+        .bind(worker.0)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        if active > 0 {
+            return Err(StoreError::Conflict {
+                what: "the worker still holds a lease: report or release it first".into(),
+            });
+        }
+        // Its finished leases go with it: a late report on one is refused
+        // as for any lease not held.
+        sqlx::query("DELETE FROM leases WHERE worker_id = $1")
+            .bind(worker.0)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM workers WHERE id = $1")
+            .bind(worker.0)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
     pub(crate) async fn heartbeat(&self, worker: WorkerId, now: i64) -> Result<()> {
         let n = sqlx::query(
             "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) WHERE id = $2",
@@ -1901,4 +1987,11 @@ async fn team_record_in(conn: &mut PgConnection, team: TeamId, lock: bool) -> Re
         limits: validate::limits_of((weight, active, queued, stored, cost))?,
         usage: validate::usage_of(usage)?,
     })
+}
+
+/// A worker id registered by another credential.
+fn worker_taken() -> StoreError {
+    StoreError::Conflict {
+        what: "the worker id belongs to another credential's worker".into(),
+    }
 }

@@ -261,8 +261,19 @@ impl SqliteStore {
         Ok(SqliteStore { writer, reader })
     }
 
+    /// Closes the readers, then folds the WAL back into the database file
+    /// (`wal_checkpoint(TRUNCATE)`: the `-wal` file is left empty) and
+    /// closes the writer, so a stopped coordinator leaves one whole file.
     pub(crate) async fn close(&self) {
         self.reader.close().await;
+        if !self.writer.is_closed() {
+            if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
+                .execute(&self.writer)
+                .await
+            {
+                tracing::warn!(error = %e, "checkpointing the SQLite WAL on close");
+            }
+        }
         self.writer.close().await;
     }
 
@@ -1447,6 +1458,93 @@ impl SqliteStore {
         Ok(worker)
     }
 
+    pub(crate) async fn register_worker_as(
+        &self,
+        worker: WorkerId,
+        name: &str,
+        problems: &[String],
+        threads: u32,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<WorkerId> {
+        let problems = validate::worker(name, problems)?;
+        let mut tx = self.begin().await?;
+        // A known id of the same credential: a new session of that worker
+        // (counts start again); of another credential: refused.
+        let n = sqlx::query(
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
+             team_id, credential) VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6, ?7) \
+             ON CONFLICT (id) DO UPDATE SET name = excluded.name, problems = excluded.problems, \
+             threads = excluded.threads, registered_at = excluded.registered_at, \
+             last_seen_at = excluded.last_seen_at, evaluations = 0 \
+             WHERE workers.team_id IS excluded.team_id AND workers.credential IS excluded.credential",
+        )
+        .bind(worker.to_string())
+        .bind(name)
+        .bind(problems)
+        .bind(i64::from(threads))
+        .bind(now)
+        .bind(owner.team.to_string())
+        .bind(&owner.credential)
+        .execute(&mut *tx)
+        .await
+        .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?
+        .rows_affected();
+        if n == 0 {
+            return Err(worker_taken());
+        }
+        tx.commit().await?;
+        Ok(worker)
+    }
+
+    pub(crate) async fn deregister_worker(
+        &self,
+        worker: WorkerId,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<()> {
+        let mut tx = self.begin().await?;
+        let found: Option<(Option<String>, Option<String>)> =
+            sqlx::query_as("SELECT team_id, credential FROM workers WHERE id = ?1")
+                .bind(worker.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+        match found {
+            None => return Err(StoreError::NotFound { what: "worker" }),
+            Some((team, credential))
+                if team.as_deref() != Some(owner.team.to_string().as_str())
+                    || credential.as_deref() != Some(owner.credential.as_str()) =>
+            {
+                return Err(StoreError::NotFound { what: "worker" })
+            }
+            Some(_) => {}
+        }
+        let active: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM leases WHERE worker_id = ?1 AND state = 'active' AND expires_at > ?2",
+        )
+        .bind(worker.to_string())
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        if active > 0 {
+            return Err(StoreError::Conflict {
+                what: "the worker still holds a lease: report or release it first".into(),
+            });
+        }
+        // Its finished leases go with it: a late report on one is refused
+        // as for any lease not held.
+        sqlx::query("DELETE FROM leases WHERE worker_id = ?1")
+            .bind(worker.to_string())
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM workers WHERE id = ?1")
+            .bind(worker.to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
     pub(crate) async fn heartbeat(&self, worker: WorkerId, now: i64) -> Result<()> {
         let mut tx = self.begin().await?;
         let n =
@@ -1947,4 +2045,11 @@ async fn team_record_in(conn: &mut sqlx::SqliteConnection, team: TeamId) -> Resu
         limits: validate::limits_of((weight, active, queued, stored, cost))?,
         usage: validate::usage_of(usage)?,
     })
+}
+
+/// A worker id registered by another credential.
+fn worker_taken() -> StoreError {
+    StoreError::Conflict {
+        what: "the worker id belongs to another credential's worker".into(),
+    }
 }

@@ -86,6 +86,32 @@ impl Coordinators {
         true
     }
 
+    /// DELETE `path` (under `/api/v1`); any 2xx is success.
+    pub(crate) async fn delete(&self, path: &str, timeout: Duration) -> Result<u16, CallError> {
+        let url = format!("{}{}", self.url(), path);
+        let response = self
+            .http
+            .delete(&url)
+            .bearer_auth(&self.token)
+            .timeout(timeout)
+            .send()
+            .await
+            .map_err(|e| CallError::Transient(format!("DELETE {url}: {}", describe(&e))))?;
+        let status = response.status().as_u16();
+        let bytes = response.bytes().await.unwrap_or_default();
+        match status {
+            200..=299 => Ok(status),
+            400..=499 => Err(CallError::Refused {
+                status,
+                detail: problem_text(&bytes),
+            }),
+            _ => Err(CallError::Transient(format!(
+                "DELETE {url}: HTTP {status}: {}",
+                problem_text(&bytes)
+            ))),
+        }
+    }
+
     /// POSTs a JSON body to `path` (under `/api/v1`).
     pub(crate) async fn post<B: Serialize>(
         &self,

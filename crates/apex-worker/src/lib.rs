@@ -88,6 +88,9 @@ pub struct WorkerConfig {
     /// including while a batch is evaluated — for a liveness check that
     /// has no HTTP port to ask (`apex worker --alive-file`).
     pub alive_file: Option<std::path::PathBuf>,
+    /// The id to register under, kept across restarts (`None`: the
+    /// coordinator picks one at each registration).
+    pub worker_id: Option<Uuid>,
 }
 
 impl WorkerConfig {
@@ -110,6 +113,7 @@ impl WorkerConfig {
             request_timeout: Duration::from_secs(30),
             registry: Registry::builtin(),
             alive_file: None,
+            worker_id: None,
         }
     }
 
@@ -179,6 +183,8 @@ pub struct WorkerStats {
     pub heartbeats: u64,
     /// Switches to another coordinator URL.
     pub failovers: u64,
+    /// The coordinator removed this worker from its list on the clean stop.
+    pub deregistered: bool,
 }
 
 /// Why a worker stopped with an error (transient trouble is retried, not returned).
@@ -245,6 +251,9 @@ pub async fn run(
             }
         }
     };
+    if result.is_ok() {
+        worker.deregister().await;
+    }
     result.map(|()| {
         info!(stats = ?worker.stats, "worker stopped");
         worker.stats
@@ -373,6 +382,24 @@ impl Worker {
         }
     }
 
+    /// After a clean stop: removes this worker from the coordinator's list
+    /// (best effort, one attempt of at most 5 s; a failure is logged and the
+    /// coordinator shows the worker lost once its heartbeats stop).
+    async fn deregister(&mut self) {
+        let Some(id) = self.worker_id else { return };
+        match self
+            .coord
+            .delete(&format!("/workers/{id}"), Duration::from_secs(5))
+            .await
+        {
+            Ok(_) => {
+                self.stats.deregistered = true;
+                info!(worker_id = %id, "deregistered");
+            }
+            Err(e) => warn!(worker_id = %id, "could not deregister: {e:?}"),
+        }
+    }
+
     fn forget_registration(&mut self) {
         info!(
             url = self.coord.url(),
@@ -387,6 +414,7 @@ impl Worker {
             name: self.cfg.name.clone(),
             problems: self.cfg.registry.names().to_vec(),
             threads: self.cfg.threads.min(u32::MAX as usize) as u32,
+            worker_id: self.cfg.worker_id,
         };
         loop {
             if self.stopping() {

@@ -82,6 +82,9 @@ pub fn run(args: UpArgs) -> CliResult {
         .canonicalize()
         .with_context(|| format!("opening the data folder {}", args.data.display()))
         .input_err()?;
+    // One `apex up` per data folder: the lock is held until this returns.
+    let _lock = lock_data_folder(&data)?;
+    let worker_id = worker_identity(&data).runtime_err()?;
     let token = admin_token(&data).runtime_err()?;
     let database_url = format!("sqlite://{}?mode=rwc", data.join("apex.db").display());
 
@@ -113,6 +116,7 @@ pub fn run(args: UpArgs) -> CliResult {
         token,
         threads,
         demo: args.demo,
+        worker_id,
     }))
 }
 
@@ -125,6 +129,8 @@ struct Up {
     token: String,
     threads: usize,
     demo: bool,
+    /// The in-process workers' id, kept in `DIR/worker-id`.
+    worker_id: uuid::Uuid,
 }
 
 async fn serve(up: Up) -> CliResult {
@@ -172,27 +178,37 @@ async fn serve(up: Up) -> CliResult {
         Vec::new()
     };
 
-    println!("Apex is up.");
-    println!();
-    println!("  Dashboard  {base}/#token={}", up.token);
-    println!("  API        {base}/api/v1   (Authorization: Bearer <token>)");
-    println!("  Token      {}", up.token);
-    println!("  Data       {}", up.data.display());
-    println!(
-        "  Workers    {} evaluation thread{} in this process",
-        up.threads,
-        if up.threads == 1 { "" } else { "s" }
-    );
+    // The banner goes to stdout, the stop lines to stderr; neither panics
+    // when the reader has gone (Ctrl-C also ends a `| tee`): the stop still
+    // runs to the end.
+    let mut banner = vec![
+        "Apex is up.".to_owned(),
+        String::new(),
+        format!("  Dashboard  {base}/#token={}", up.token),
+        format!("  API        {base}/api/v1   (Authorization: Bearer <token>)"),
+        format!("  Token      {}", up.token),
+        format!("  Data       {}", up.data.display()),
+        format!(
+            "  Workers    {} evaluation thread{} in this process",
+            up.threads,
+            if up.threads == 1 { "" } else { "s" }
+        ),
+    ];
     for line in &submitted {
-        println!("  Demo       {line}");
+        banner.push(format!("  Demo       {line}"));
     }
-    println!();
-    println!("Open the dashboard link to sign in. Ctrl-C stops; starting again resumes.");
+    banner.push(String::new());
+    banner.push(
+        "Open the dashboard link to sign in. Ctrl-C stops; starting again resumes.".to_owned(),
+    );
+    say_out(&banner.join("\n"));
 
     let mut worker_config = WorkerConfig::new(vec![base.clone()], up.token.clone());
     worker_config.threads = up.threads;
     worker_config.batch = (2 * up.threads).clamp(1, apex_proto::MAX_LEASE_BATCH as usize) as u32;
     worker_config.name = "apex up (in-process)".into();
+    // One identity across restarts: the same row, not a new one each time.
+    worker_config.worker_id = Some(up.worker_id);
     // Short long-polls: on Ctrl-C the coordinator waits for the workers, and
     // a worker notices the stop between two lease requests.
     worker_config.lease_wait = Duration::from_secs(2);
@@ -202,11 +218,18 @@ async fn serve(up: Up) -> CliResult {
     })
     .await;
     match &worker {
-        Ok(stats) => eprintln!(
-            "workers stopped: {} evaluations, {} results accepted, {} leases released",
-            stats.evaluations, stats.results_accepted, stats.releases
-        ),
-        Err(e) => eprintln!("error: the in-process workers stopped: {e}"),
+        Ok(stats) => say_err(&format!(
+            "workers stopped: {} evaluations, {} results accepted, {} leases released{}",
+            stats.evaluations,
+            stats.results_accepted,
+            stats.releases,
+            if stats.deregistered {
+                ", deregistered"
+            } else {
+                ""
+            }
+        )),
+        Err(e) => say_err(&format!("error: the in-process workers stopped: {e}")),
     }
     let _ = workers_done_tx.send(());
     // The workers may have ended on an error before any signal: keep serving
@@ -219,8 +242,87 @@ async fn serve(up: Up) -> CliResult {
         .runtime_err()?
         .context("serving")
         .runtime_err()?;
-    eprintln!("apex up stopped");
+    say_err("apex up stopped (database checkpointed)");
     Ok(())
+}
+
+/// A line on stdout; a closed pipe (the reader is gone) is not an error.
+fn say_out(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{text}").and_then(|()| out.flush());
+}
+
+/// A line on stderr; a closed pipe is not an error.
+fn say_err(text: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{text}");
+}
+
+/// Holds an exclusive OS lock on `DIR/apex.lock` (released when the process
+/// ends, however it ends): a second `apex up` on the folder is bad input.
+fn lock_data_folder(data: &Path) -> CliResult<std::fs::File> {
+    use std::io::{Read, Seek, Write};
+    let path = data.join("apex.lock");
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))
+        .runtime_err()?;
+    match file.try_lock() {
+        Ok(()) => {
+            // The holder's process id, for the message of the next one.
+            let _ = file
+                .set_len(0)
+                .and_then(|()| file.rewind())
+                .and_then(|()| writeln!(file, "{}", std::process::id()));
+            Ok(file)
+        }
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut pid = String::new();
+            let _ = file.read_to_string(&mut pid);
+            let pid = pid.trim();
+            Err(CliError::Input(anyhow!(
+                "the data folder {} is in use by another `apex up`{}: stop it first, or give \
+                 this one another --data",
+                data.display(),
+                if pid.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (process {pid})")
+                }
+            )))
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(e)
+            .with_context(|| format!("locking {}", path.display()))
+            .runtime_err(),
+    }
+}
+
+/// The in-process workers' id, generated on the first start and kept in
+/// `DIR/worker-id`, so that a restart is the same worker, not a new row.
+fn worker_identity(data: &Path) -> anyhow::Result<uuid::Uuid> {
+    let path = data.join("worker-id");
+    match std::fs::read_to_string(&path) {
+        Ok(text) if !text.trim().is_empty() => {
+            return text.trim().parse().with_context(|| {
+                format!(
+                    "{} does not hold a worker id (delete it to get a new one)",
+                    path.display()
+                )
+            })
+        }
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+    let id = uuid::Uuid::new_v4();
+    std::fs::write(&path, format!("{id}\n"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(id)
 }
 
 /// Submits the demo jobs that are not in the database yet; returns one line

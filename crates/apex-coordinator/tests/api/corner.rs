@@ -28,6 +28,7 @@ async fn corner_job_matches_local_and_serves_a_time_series() {
             name: "cw".into(),
             problems: vec!["corner".into()],
             threads: 1,
+            worker_id: None,
         })
         .send()
         .await

@@ -288,6 +288,7 @@ impl TestApp {
                 name: name.into(),
                 problems: vec!["zdt1".into()],
                 threads: 1,
+                worker_id: None,
             })
             .send()
             .await

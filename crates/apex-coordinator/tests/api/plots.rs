@@ -51,6 +51,7 @@ async fn run_to_completion(app: &TestApp, token: &str, jobs: &[Uuid]) {
             name: "plots".into(),
             problems: vec!["corner".into(), "zdt1".into()],
             threads: 1,
+            worker_id: None,
         })
         .send()
         .await

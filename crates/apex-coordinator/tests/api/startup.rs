@@ -323,3 +323,82 @@ async fn a_lost_worker_shows_no_rate() {
     app.stop().await;
     db.drop_db().await;
 }
+
+async fn register_as(app: &TestApp, token: &str, id: uuid::Uuid) -> reqwest::Response {
+    app.client
+        .post(app.url("/workers"))
+        .bearer_auth(token)
+        .json(&apex_proto::WorkerRegistration {
+            name: "kept".into(),
+            problems: vec!["zdt1".into()],
+            threads: 2,
+            worker_id: Some(id),
+        })
+        .send()
+        .await
+        .expect("register")
+}
+
+async fn deregister(app: &TestApp, token: &str, id: uuid::Uuid) -> reqwest::Response {
+    app.client
+        .delete(app.url(&format!("/workers/{id}")))
+        .bearer_auth(token)
+        .send()
+        .await
+        .expect("deregister")
+}
+
+async fn identity_and_deregistration(db: &TestDb) {
+    let app = spawn_app(test_config(db)).await;
+    let token = app.token("admin", Role::Worker).await;
+    let other = app.token("admin", Role::Worker).await;
+    let id = uuid::Uuid::new_v4();
+    // Registered twice under its own id (a restart): one row, that id.
+    for _ in 0..2 {
+        let r = register_as(&app, &token, id).await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+        let reg: apex_proto::WorkerRegistered = r.json().await.expect("registered");
+        assert_eq!(reg.worker_id, id);
+    }
+    let listed: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
+    assert_eq!(
+        listed.iter().filter(|w| w.id == id).count(),
+        1,
+        "{listed:?}"
+    );
+    assert_eq!(listed.len(), 1, "{listed:?}");
+    // Another credential cannot take the id over, nor deregister it.
+    expect_problem(register_as(&app, &other, id).await, StatusCode::CONFLICT).await;
+    let r = deregister(&app, &other, id).await;
+    assert!(
+        r.status() == StatusCode::FORBIDDEN || r.status() == StatusCode::NOT_FOUND,
+        "{}",
+        r.status()
+    );
+    // Holding a lease: refused; after the report: gone from the list.
+    app.submit(ADMIN_TOKEN, &zdt1_job()).await;
+    let grant = app.lease(&token, id, 4, 1000).await.expect("a lease");
+    expect_problem(deregister(&app, &token, id).await, StatusCode::CONFLICT).await;
+    let r = app
+        .report_raw(&token, id, grant.lease_id, evaluate(&grant))
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(
+        deregister(&app, &token, id).await.status(),
+        StatusCode::NO_CONTENT
+    );
+    let listed: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
+    assert!(listed.is_empty(), "{listed:?}");
+    // Unknown now; registering under the id again starts it afresh.
+    expect_problem(deregister(&app, &token, id).await, StatusCode::NOT_FOUND).await;
+    assert_eq!(
+        register_as(&app, &token, id).await.status(),
+        StatusCode::CREATED
+    );
+    app.stop().await;
+}
+crate::both_engines!(
+    a_worker_keeps_its_id_and_deregisters_sqlite,
+    a_worker_keeps_its_id_and_deregisters_postgres,
+    identity_and_deregistration
+);
