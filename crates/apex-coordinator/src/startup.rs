@@ -105,6 +105,16 @@ pub fn router(state: AppState) -> Router {
             post(routes::create_token).get(routes::list_tokens),
         )
         .route("/tokens/{id}", axum::routing::delete(routes::revoke_token))
+        .route(
+            "/laps",
+            post(crate::laps::submit_lap).get(crate::laps::list_laps),
+        )
+        .route("/laps/{id}", get(crate::laps::get_lap))
+        .route("/laps/{id}/result", get(crate::laps::lap_result))
+        .route("/laps/{id}/pause", post(crate::laps::pause_lap))
+        .route("/laps/{id}/resume", post(crate::laps::resume_lap))
+        .route("/laps/{id}/cancel", post(crate::laps::cancel_lap))
+        .route("/laps/{id}/plots/{name}", get(crate::laps::lap_plot))
         .route("/teams", get(routes::list_teams))
         .route("/teams/{id}", patch(routes::update_team))
         .layer(axum::middleware::from_fn(run_to_completion));
@@ -262,7 +272,7 @@ impl Application {
             shutdown_tx,
             ..
         } = self;
-        let driver = spawn_driver(&state);
+        let (driver, laps) = spawn_background(&state);
         let store = state.store.clone();
         let tx = shutdown_tx.clone();
         // `axum::serve` backs off by itself when `accept` fails (e.g. out of
@@ -284,6 +294,9 @@ impl Application {
         let _ = shutdown_tx.send(true);
         if let Err(e) = driver.await {
             tracing::warn!(error = %e, "the driver task ended abnormally");
+        }
+        if let Err(e) = laps.await {
+            tracing::warn!(error = %e, "the lap driver task ended abnormally");
         }
         store.close().await;
         served.map_err(StartupError::Serve)
@@ -344,17 +357,27 @@ async fn app_state(
         workers: Arc::new(Mutex::new(HashMap::new())),
         rate: Arc::new(Mutex::new(None)),
         figures: Default::default(),
+        laps: Arc::new(Notify::new()),
     })
 }
 
-fn spawn_driver(state: &AppState) -> tokio::task::JoinHandle<()> {
-    tokio::spawn(driver::run(
+/// The background tasks: the optimiser driver and the lap driver.
+fn spawn_background(
+    state: &AppState,
+) -> (tokio::task::JoinHandle<()>, tokio::task::JoinHandle<()>) {
+    let driver = tokio::spawn(driver::run(
         state.store.clone(),
         state.problems.clone(),
         state.driver.clone(),
         state.config.driver_tick,
         state.shutdown.clone(),
-    ))
+    ));
+    let laps = tokio::spawn(crate::laps::run(
+        state.clone(),
+        crate::laps::TICK,
+        state.shutdown.clone(),
+    ));
+    (driver, laps)
 }
 
 // ---- listening before the database is ready -----------------------------------
@@ -438,7 +461,7 @@ impl Launch {
         };
         let (state, driver) = match opened {
             Some(Ok(state)) => {
-                let driver = spawn_driver(&state);
+                let driver = spawn_background(&state);
                 let _ = ready.set(router(state.clone()));
                 tracing::info!("the database is ready: serving the API");
                 (Some(state), Some(driver))
@@ -453,9 +476,12 @@ impl Launch {
             Ok(served) => served.map_err(StartupError::Serve),
             Err(e) => Err(StartupError::Serve(std::io::Error::other(e))),
         };
-        if let Some(driver) = driver {
+        if let Some((driver, laps)) = driver {
             if let Err(e) = driver.await {
                 tracing::warn!(error = %e, "the driver task ended abnormally");
+            }
+            if let Err(e) = laps.await {
+                tracing::warn!(error = %e, "the lap driver task ended abnormally");
             }
         }
         if let Some(state) = state {
