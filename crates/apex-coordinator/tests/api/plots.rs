@@ -202,7 +202,7 @@ async fn figures_and_variables(db: &TestDb) {
     )
     .await;
     let p = expect_problem(r, StatusCode::UNPROCESSABLE_ENTITY).await;
-    assert!(p.detail.contains("not the corner"), "{}", p.detail);
+    assert!(p.detail.contains("not a drive on a track"), "{}", p.detail);
 
     // Another team sees none of it; bad ids are 4xx.
     for path in [
