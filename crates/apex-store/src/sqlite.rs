@@ -188,6 +188,23 @@ impl<'r> FromRow<'r, SqliteRow> for WorkerRow {
     }
 }
 
+/// A schema up to a release newer is fine (expand/contract, see migrate.rs).
+async fn check_migrations(pool: &SqlitePool) -> Result<()> {
+    let exists: i64 = sqlx::query_scalar(
+        "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'",
+    )
+    .fetch_one(pool)
+    .await?;
+    if exists > 0 {
+        let applied: Vec<i64> =
+            sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version")
+                .fetch_all(pool)
+                .await?;
+        migrate::check_applied(migrate::SQLITE, &applied)?;
+    }
+    Ok(())
+}
+
 impl SqliteStore {
     pub(crate) async fn connect(url: &str, options: &StoreOptions) -> Result<SqliteStore> {
         let mut base = SqliteConnectOptions::from_str(url)?
@@ -209,6 +226,7 @@ impl SqliteStore {
                 .acquire_timeout(options.acquire_timeout)
                 .connect_with(base)
                 .await?;
+            check_migrations(&pool).await?;
             migrator.run(&pool).await?;
             return Ok(SqliteStore {
                 writer: pool.clone(),
@@ -232,6 +250,7 @@ impl SqliteStore {
                     .pragma("wal_autocheckpoint", "4000"),
             )
             .await?;
+        check_migrations(&writer).await?;
         migrator.run(&writer).await?;
         // WAL is a property of the file now; readers must not try to set it.
         let reader = SqlitePoolOptions::new()
@@ -242,8 +261,19 @@ impl SqliteStore {
         Ok(SqliteStore { writer, reader })
     }
 
+    /// Closes the readers, then folds the WAL back into the database file
+    /// (`wal_checkpoint(TRUNCATE)`: the `-wal` file is left empty) and
+    /// closes the writer, so a stopped coordinator leaves one whole file.
     pub(crate) async fn close(&self) {
         self.reader.close().await;
+        if !self.writer.is_closed() {
+            if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
+                .execute(&self.writer)
+                .await
+            {
+                tracing::warn!(error = %e, "checkpointing the SQLite WAL on close");
+            }
+        }
         self.writer.close().await;
     }
 
@@ -1428,6 +1458,93 @@ impl SqliteStore {
         Ok(worker)
     }
 
+    pub(crate) async fn register_worker_as(
+        &self,
+        worker: WorkerId,
+        name: &str,
+        problems: &[String],
+        threads: u32,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<WorkerId> {
+        let problems = validate::worker(name, problems)?;
+        let mut tx = self.begin().await?;
+        // A known id of the same credential: a new session of that worker
+        // (counts start again); of another credential: refused.
+        let n = sqlx::query(
+            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
+             team_id, credential) VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6, ?7) \
+             ON CONFLICT (id) DO UPDATE SET name = excluded.name, problems = excluded.problems, \
+             threads = excluded.threads, registered_at = excluded.registered_at, \
+             last_seen_at = excluded.last_seen_at, evaluations = 0 \
+             WHERE workers.team_id IS excluded.team_id AND workers.credential IS excluded.credential",
+        )
+        .bind(worker.to_string())
+        .bind(name)
+        .bind(problems)
+        .bind(i64::from(threads))
+        .bind(now)
+        .bind(owner.team.to_string())
+        .bind(&owner.credential)
+        .execute(&mut *tx)
+        .await
+        .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?
+        .rows_affected();
+        if n == 0 {
+            return Err(worker_taken());
+        }
+        tx.commit().await?;
+        Ok(worker)
+    }
+
+    pub(crate) async fn deregister_worker(
+        &self,
+        worker: WorkerId,
+        owner: &WorkerOwner,
+        now: i64,
+    ) -> Result<()> {
+        let mut tx = self.begin().await?;
+        let found: Option<(Option<String>, Option<String>)> =
+            sqlx::query_as("SELECT team_id, credential FROM workers WHERE id = ?1")
+                .bind(worker.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+        match found {
+            None => return Err(StoreError::NotFound { what: "worker" }),
+            Some((team, credential))
+                if team.as_deref() != Some(owner.team.to_string().as_str())
+                    || credential.as_deref() != Some(owner.credential.as_str()) =>
+            {
+                return Err(StoreError::NotFound { what: "worker" })
+            }
+            Some(_) => {}
+        }
+        let active: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM leases WHERE worker_id = ?1 AND state = 'active' AND expires_at > ?2",
+        )
+        .bind(worker.to_string())
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        if active > 0 {
+            return Err(StoreError::Conflict {
+                what: "the worker still holds a lease: report or release it first".into(),
+            });
+        }
+        // Its finished leases go with it: a late report on one is refused
+        // as for any lease not held.
+        sqlx::query("DELETE FROM leases WHERE worker_id = ?1")
+            .bind(worker.to_string())
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM workers WHERE id = ?1")
+            .bind(worker.to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
     pub(crate) async fn heartbeat(&self, worker: WorkerId, now: i64) -> Result<()> {
         let mut tx = self.begin().await?;
         let n =
@@ -1928,4 +2045,11 @@ async fn team_record_in(conn: &mut sqlx::SqliteConnection, team: TeamId) -> Resu
         limits: validate::limits_of((weight, active, queued, stored, cost))?,
         usage: validate::usage_of(usage)?,
     })
+}
+
+/// A worker id registered by another credential.
+fn worker_taken() -> StoreError {
+    StoreError::Conflict {
+        what: "the worker id belongs to another credential's worker".into(),
+    }
 }

@@ -293,6 +293,7 @@ impl TestApp {
                 name: name.into(),
                 problems: problems.iter().map(|p| (*p).to_owned()).collect(),
                 threads: 1,
+                worker_id: None,
             })
             .send()
             .await

@@ -51,6 +51,7 @@ async fn run_to_completion(app: &TestApp, token: &str, jobs: &[Uuid]) {
             name: "plots".into(),
             problems: vec!["corner".into(), "zdt1".into()],
             threads: 1,
+            worker_id: None,
         })
         .send()
         .await
@@ -201,7 +202,7 @@ async fn figures_and_variables(db: &TestDb) {
     )
     .await;
     let p = expect_problem(r, StatusCode::UNPROCESSABLE_ENTITY).await;
-    assert!(p.detail.contains("not the corner"), "{}", p.detail);
+    assert!(p.detail.contains("not a drive on a track"), "{}", p.detail);
 
     // Another team sees none of it; bad ids are 4xx.
     for path in [
