@@ -136,8 +136,27 @@ pub fn router(state: AppState) -> Router {
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
         .layer(DefaultBodyLimit::max(apex_proto::MAX_BODY_BYTES))
+        .layer(compression())
         .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+/// Responses compressed (brotli or gzip) where the client says it accepts
+/// them: the dashboard's fronts, histories and SVG figures shrink 5–10×.
+/// Not the event stream (each event must reach the browser as it is sent),
+/// not bodies under 1 kB. Workers do not ask for it, so leases and reports
+/// cost no compression.
+fn compression(
+) -> tower_http::compression::CompressionLayer<impl tower_http::compression::Predicate> {
+    use tower_http::compression::predicate::{NotForContentType, Predicate, SizeAbove};
+    tower_http::compression::CompressionLayer::new()
+        .no_deflate()
+        .no_zstd()
+        .compress_when(
+            SizeAbove::new(1024)
+                .and(NotForContentType::GRPC)
+                .and(NotForContentType::SSE),
+        )
 }
 
 /// Runs each API request on its own task, so that a client that goes away

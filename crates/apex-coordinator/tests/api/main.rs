@@ -1,6 +1,7 @@
 //! Integration tests of the coordinator: the app in-process on a random
 //! port, a fresh database per test, fake workers speaking HTTP.
 
+mod compression;
 mod corner;
 mod helpers;
 mod input;
