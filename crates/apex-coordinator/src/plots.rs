@@ -27,7 +27,7 @@ use crate::error::{ApiError, ApiResult};
 use crate::extract::parse_candidate;
 use crate::routes::{find_candidate, problem_of, team_job};
 use crate::state::AppState;
-use crate::submission::{BuiltProblem, Simulation};
+use crate::submission::Simulation;
 
 /// Simulated traces at the resolution of the figures [s].
 const RECORD_INTERVAL_S: f64 = 0.01;
@@ -386,8 +386,8 @@ pub async fn solution_variables(
             "the decision vector of candidate {candidate}"
         )));
     }
-    let rows = match &problem {
-        BuiltProblem::Corner(corner) => corner
+    let rows = match problem.simulation() {
+        Some(simulation) => simulation
             .variable_table()
             .into_iter()
             .zip(&view.x)
@@ -400,20 +400,8 @@ pub async fn solution_variables(
                 upper: v.upper,
             })
             .collect(),
-        BuiltProblem::Section(section) => section
-            .variable_table()
-            .into_iter()
-            .zip(&view.x)
-            .map(|(v, &value)| VariableRow {
-                name: v.name,
-                unit: v.unit.to_owned(),
-                value,
-                baseline: Some(v.baseline),
-                lower: v.lower,
-                upper: v.upper,
-            })
-            .collect(),
-        BuiltProblem::Other(p) => p
+        None => problem
+            .problem()
             .spec()
             .variables
             .iter()

@@ -79,6 +79,14 @@ impl Simulation {
         }
     }
 
+    /// The variables with their baseline and bounds (`apex problem show`).
+    pub fn variable_table(&self) -> Vec<apex_problems::corner::VariableInfo> {
+        match self {
+            Simulation::Corner(c) => c.variable_table(),
+            Simulation::Section(s) => s.variable_table(),
+        }
+    }
+
     /// The road the runs are drawn on (a section: its window of the circuit, A at its start).
     pub fn track(&self) -> &apex_sim::Track {
         match self {
