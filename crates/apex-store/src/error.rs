@@ -150,3 +150,10 @@ pub(crate) fn map_constraint(
     }
     StoreError::Database(e)
 }
+
+/// A worker id registered by another credential (both engines).
+pub(crate) fn worker_taken() -> StoreError {
+    StoreError::Conflict {
+        what: "the worker id belongs to another credential's worker".into(),
+    }
+}

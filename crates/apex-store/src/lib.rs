@@ -733,7 +733,8 @@ impl Store {
 
     // ---- workers ------------------------------------------------------------
 
-    /// A new worker, bound to the credential that registers it.
+    /// A new worker, bound to the credential that registers it: one under
+    /// a fresh random id.
     pub async fn register_worker(
         &self,
         name: &str,
@@ -742,8 +743,8 @@ impl Store {
         owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
-        validate::owner(owner)?;
-        dispatch!(self.register_worker(name, problems, threads, owner, now))
+        self.register_worker_as(WorkerId::new_random(), name, problems, threads, owner, now)
+            .await
     }
 
     /// Registers a worker under an id it chose (kept across its restarts):

@@ -1381,41 +1381,6 @@ impl PgStore {
 
     // ---- workers ------------------------------------------------------------
 
-    pub(crate) async fn register_worker(
-        &self,
-        name: &str,
-        problems: &[String],
-        threads: u32,
-        owner: &WorkerOwner,
-        now: i64,
-    ) -> Result<WorkerId> {
-        let problems = validate::worker(name, problems)?;
-        let worker = WorkerId::new_random();
-        sqlx::query(
-            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
-             team_id, credential) VALUES ($1, $2, $3, $4, $5, $5, $6, $7)",
-        )
-        .bind(worker.0)
-        .bind(name)
-        .bind(problems)
-        .bind(i64::from(threads))
-        .bind(now)
-        .bind(owner.team.0)
-        .bind(&owner.credential)
-        .execute(&self.pool)
-        .await
-        .map_err(|e| {
-            map_constraint(
-                e,
-                || StoreError::Conflict {
-                    what: "worker id collision".into(),
-                },
-                || StoreError::NotFound { what: "team" },
-            )
-        })?;
-        Ok(worker)
-    }
-
     pub(crate) async fn register_worker_as(
         &self,
         worker: WorkerId,
@@ -1446,10 +1411,14 @@ impl PgStore {
         .bind(&owner.credential)
         .execute(&self.pool)
         .await
-        .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?
+        .map_err(|e| {
+            map_constraint(e, crate::error::worker_taken, || StoreError::NotFound {
+                what: "team",
+            })
+        })?
         .rows_affected();
         if n == 0 {
-            return Err(worker_taken());
+            return Err(crate::error::worker_taken());
         }
         Ok(worker)
     }
@@ -1987,11 +1956,4 @@ async fn team_record_in(conn: &mut PgConnection, team: TeamId, lock: bool) -> Re
         limits: validate::limits_of((weight, active, queued, stored, cost))?,
         usage: validate::usage_of(usage)?,
     })
-}
-
-/// A worker id registered by another credential.
-fn worker_taken() -> StoreError {
-    StoreError::Conflict {
-        what: "the worker id belongs to another credential's worker".into(),
-    }
 }

@@ -1421,43 +1421,6 @@ impl SqliteStore {
 
     // ---- workers ------------------------------------------------------------
 
-    pub(crate) async fn register_worker(
-        &self,
-        name: &str,
-        problems: &[String],
-        threads: u32,
-        owner: &WorkerOwner,
-        now: i64,
-    ) -> Result<WorkerId> {
-        let problems = validate::worker(name, problems)?;
-        let worker = WorkerId::new_random();
-        let mut tx = self.begin().await?;
-        sqlx::query(
-            "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
-             team_id, credential) VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6, ?7)",
-        )
-        .bind(worker.to_string())
-        .bind(name)
-        .bind(problems)
-        .bind(i64::from(threads))
-        .bind(now)
-        .bind(owner.team.to_string())
-        .bind(&owner.credential)
-        .execute(&mut *tx)
-        .await
-        .map_err(|e| {
-            map_constraint(
-                e,
-                || StoreError::Conflict {
-                    what: "worker id collision".into(),
-                },
-                || StoreError::NotFound { what: "team" },
-            )
-        })?;
-        tx.commit().await?;
-        Ok(worker)
-    }
-
     pub(crate) async fn register_worker_as(
         &self,
         worker: WorkerId,
@@ -1488,10 +1451,10 @@ impl SqliteStore {
         .bind(&owner.credential)
         .execute(&mut *tx)
         .await
-        .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?
+        .map_err(|e| map_constraint(e, crate::error::worker_taken, || StoreError::NotFound { what: "team" }))?
         .rows_affected();
         if n == 0 {
-            return Err(worker_taken());
+            return Err(crate::error::worker_taken());
         }
         tx.commit().await?;
         Ok(worker)
@@ -2045,11 +2008,4 @@ async fn team_record_in(conn: &mut sqlx::SqliteConnection, team: TeamId) -> Resu
         limits: validate::limits_of((weight, active, queued, stored, cost))?,
         usage: validate::usage_of(usage)?,
     })
-}
-
-/// A worker id registered by another credential.
-fn worker_taken() -> StoreError {
-    StoreError::Conflict {
-        what: "the worker id belongs to another credential's worker".into(),
-    }
 }

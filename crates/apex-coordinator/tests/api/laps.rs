@@ -279,6 +279,21 @@ async fn laps_pause_resume_cancel_and_stay_with_their_team(db: &TestDb) {
                    "vehicle_parameters": ["brakes.front_bias"]}}}),
             "one car",
         ),
+        (
+            json!({"name": "x", "problem": {"name": "section", "options": {"track": "Norisring"}},
+                   "lap": {"min_section_m": 9.5}}),
+            "min_section_m",
+        ),
+        (
+            json!({"name": "x", "problem": {"name": "section", "options": {"track": "Norisring"}},
+                   "lap": {"sections": vec![[0.0, 10.0]; 201]}}),
+            "at most 200",
+        ),
+        (
+            json!({"name": "x", "problem": {"name": "section", "options": {"track": "Norisring"}},
+                   "algorithm": {"population": 2}}),
+            "population",
+        ),
     ] {
         let r = submit_lap(&app, ADMIN_TOKEN, &body).await;
         let status = r.status();
