@@ -39,14 +39,17 @@ job_json() {
 JSON
 }
 # Submits the job with $APEX_URL/$APEX_TOKEN, waits for it, writes its front as JSON to $1.
+# It waits on the job's event stream (one idle connection; the stream ends when
+# the job does, at most 250 ms after) rather than polling with a CLI process
+# every few hundred milliseconds: on a 2-core machine whose cores the
+# evaluation threads fill, a poller's own CPU would be counted against the
+# service, and the local run has none.
 run_job() {
   local id status
   id=$("$apex" job submit "$work/job.json" | tail -n 1)
-  while :; do
-    status=$("$apex" job show "$id" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')
-    case $status in completed) break ;; failed|cancelled) echo "job $id $status" >&2; exit 1 ;; esac
-    sleep 0.2
-  done
+  curl -sfN -H "authorization: Bearer $APEX_TOKEN" "$APEX_URL/api/v1/jobs/$id/events" > "$work/events.txt"
+  status=$("$apex" job show "$id" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')
+  [ "$status" = completed ] || { echo "job $id $status" >&2; exit 1; }
   "$apex" job front "$id" --json > "$1"
 }
 

@@ -1,14 +1,15 @@
 //! Evaluating a leased batch: problems built once per (name, options) and
-//! cached, candidates evaluated in parallel on the worker's rayon pool.
+//! cached, candidates queued one by one on the worker's rayon pool.
 
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use apex_opt::{Evaluation, Problem};
 use apex_proto::{LeaseItem, ReportItem};
-use rayon::prelude::*;
+use tokio::sync::mpsc::UnboundedSender;
 
 /// A built problem, or why it could not be built.
 type Built = Result<Arc<dyn Problem>, String>;
@@ -133,47 +134,74 @@ pub(crate) fn evaluate_one(problem: &dyn Problem, x: &[f64]) -> Evaluation {
     }
 }
 
-/// Evaluates a batch in parallel on `pool`. Candidates not started when
-/// `abort` is raised are left out of the result (so its length tells how many
-/// were done); the order of the result follows the lease.
-pub(crate) fn evaluate_batch(
+/// One candidate's outcome, sent back from the evaluation threads.
+pub(crate) struct Finished {
+    /// The worker's own number of the lease the candidate came with.
+    pub slot: u64,
+    /// Its position in that lease.
+    pub index: usize,
+    /// `None`: not started, because its lease was aborted first.
+    pub item: Option<ReportItem>,
+    /// Thread time it took [s].
+    pub seconds: f64,
+}
+
+/// Queues a leased batch on `pool`, candidate after candidate in lease
+/// order (rayon's FIFO spawn), each sending its [`Finished`] to `done`.
+/// The threads take the next queued candidate as soon as they are free,
+/// whichever lease it came with: a thread never waits for the rest of a
+/// batch, nor for the network. Candidates not yet started when `abort` is
+/// raised come back as `None`; `unstarted` counts those still queued (the
+/// caller adds the batch's size to it before queueing it).
+pub(crate) fn queue_batch(
     pool: &rayon::ThreadPool,
-    cache: &ProblemCache,
-    items: &[LeaseItem],
-    abort: &AtomicBool,
-) -> Vec<ReportItem> {
-    // Build each distinct problem once, before the parallel part.
-    let mut problems: Vec<Built> = Vec::with_capacity(items.len());
-    let mut seen: HashMap<(String, String), usize> = HashMap::new();
-    let mut index = Vec::with_capacity(items.len());
-    for item in items {
-        let key = (item.problem.name.clone(), item.problem.options.to_string());
-        let i = *seen.entry(key).or_insert_with(|| {
-            problems.push(cache.get(&item.problem.name, &item.problem.options));
-            problems.len() - 1
-        });
-        index.push(i);
-    }
-    pool.install(|| {
-        items
-            .par_iter()
-            .zip(index.par_iter())
-            .filter_map(|(item, &pi)| {
+    cache: Arc<ProblemCache>,
+    slot: u64,
+    items: Vec<LeaseItem>,
+    abort: Arc<AtomicBool>,
+    unstarted: Arc<AtomicUsize>,
+    done: UnboundedSender<Finished>,
+) {
+    pool.spawn_fifo(move || {
+        // Each distinct problem built once (on an evaluation thread: the
+        // corner's build runs a baseline simulation).
+        let mut built: HashMap<(String, String), Arc<Built>> = HashMap::new();
+        for (index, item) in items.into_iter().enumerate() {
+            let key = (item.problem.name.clone(), item.problem.options.to_string());
+            let problem = built
+                .entry(key)
+                .or_insert_with(|| Arc::new(cache.get(&item.problem.name, &item.problem.options)))
+                .clone();
+            let (abort, unstarted, done) = (abort.clone(), unstarted.clone(), done.clone());
+            rayon::spawn_fifo(move || {
+                unstarted.fetch_sub(1, Ordering::Relaxed);
                 if abort.load(Ordering::Relaxed) {
-                    return None;
+                    let _ = done.send(Finished {
+                        slot,
+                        index,
+                        item: None,
+                        seconds: 0.0,
+                    });
+                    return;
                 }
-                let evaluation = match &problems[pi] {
+                let started = Instant::now();
+                let evaluation = match problem.as_ref() {
                     Ok(p) => evaluate_one(p.as_ref(), &item.x),
                     Err(e) => Evaluation::failed(format!("cannot build the problem: {e}")),
                 };
-                Some(ReportItem {
-                    job_id: item.job_id,
-                    candidate_id: item.candidate_id,
-                    evaluation,
-                })
-            })
-            .collect()
-    })
+                let _ = done.send(Finished {
+                    slot,
+                    index,
+                    item: Some(ReportItem {
+                        job_id: item.job_id,
+                        candidate_id: item.candidate_id,
+                        evaluation,
+                    }),
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+            });
+        }
+    });
 }
 
 #[cfg(test)]
@@ -195,13 +223,37 @@ mod tests {
         }
     }
 
-    #[test]
-    fn batch_matches_direct_evaluation_and_bad_input_fails_cleanly() {
+    /// Queues `items` as one batch and collects its outcomes in lease order.
+    fn evaluate(items: &[LeaseItem], abort: bool) -> Vec<Option<ReportItem>> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(2)
             .build()
             .unwrap();
-        let cache = ProblemCache::new(Registry::builtin());
+        let cache = Arc::new(ProblemCache::new(Registry::builtin()));
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let unstarted = Arc::new(AtomicUsize::new(items.len()));
+        let abort = Arc::new(AtomicBool::new(abort));
+        queue_batch(
+            &pool,
+            cache,
+            7,
+            items.to_vec(),
+            abort,
+            unstarted.clone(),
+            tx,
+        );
+        let mut out: Vec<Option<ReportItem>> = vec![None; items.len()];
+        for _ in 0..items.len() {
+            let f = rx.blocking_recv().expect("every candidate answers");
+            assert_eq!(f.slot, 7);
+            out[f.index] = f.item;
+        }
+        assert_eq!(unstarted.load(Ordering::Relaxed), 0);
+        out
+    }
+
+    #[test]
+    fn batch_matches_direct_evaluation_and_bad_input_fails_cleanly() {
         let zdt1 = apex_problems::build("zdt1", &serde_json::Value::Null).unwrap();
         let n = zdt1.spec().variables.len();
         let x: Vec<f64> = (0..n).map(|i| i as f64 / n as f64).collect();
@@ -211,7 +263,7 @@ mod tests {
             item("no-such-problem", x.clone(), 3),
             item("zdt1", vec![f64::NAN; n], 4),
         ];
-        let out = evaluate_batch(&pool, &cache, &items, &AtomicBool::new(false));
+        let out: Vec<ReportItem> = evaluate(&items, false).into_iter().flatten().collect();
         assert_eq!(out.len(), 4);
         assert_eq!(out[0].candidate_id, 1);
         assert_eq!(out[0].evaluation, zdt1.evaluate(&x));
@@ -219,7 +271,6 @@ mod tests {
             assert!(r.evaluation.failure.is_some(), "{r:?}");
             assert!(r.evaluation.violation.is_infinite());
         }
-        let aborted = evaluate_batch(&pool, &cache, &items, &AtomicBool::new(true));
-        assert!(aborted.is_empty());
+        assert!(evaluate(&items, true).iter().all(Option::is_none));
     }
 }

@@ -55,6 +55,14 @@ pub struct FakeState {
     pub releases: Vec<Uuid>,
     /// Stop the server right after the next grant (the answer still goes out).
     pub stop_after_grant: bool,
+    /// Hold every report this long before answering it.
+    pub report_delay: Duration,
+    /// For each report attempt, how many leases had been granted when it came.
+    pub grants_before_report: Vec<usize>,
+    /// Reports being held (see `report_delay`) right now.
+    pub reports_in_flight: usize,
+    /// Report attempts that came while another report was being held.
+    pub overlapping_reports: usize,
 }
 
 impl FakeState {
@@ -74,6 +82,10 @@ impl FakeState {
             heartbeats: Vec::new(),
             releases: Vec::new(),
             stop_after_grant: false,
+            report_delay: Duration::ZERO,
+            grants_before_report: Vec::new(),
+            reports_in_flight: 0,
+            overlapping_reports: 0,
         }
     }
 
@@ -337,8 +349,22 @@ async fn report(
     if let Err(r) = authorised(&shared, &headers) {
         return r;
     }
+    let delay = {
+        let mut s = shared.lock();
+        s.report_attempts.push(id);
+        let granted = s.grants.len();
+        s.grants_before_report.push(granted);
+        if s.reports_in_flight > 0 {
+            s.overlapping_reports += 1;
+        }
+        s.reports_in_flight += 1;
+        s.report_delay
+    };
+    if !delay.is_zero() {
+        tokio::time::sleep(delay).await;
+    }
     let mut s = shared.lock();
-    s.report_attempts.push(id);
+    s.reports_in_flight -= 1;
     if s.fail_reports > 0 {
         s.fail_reports -= 1;
         return problem(

@@ -1,6 +1,7 @@
 //! The coordinator as the worker sees it: a list of base URLs with fail-over,
 //! JSON over HTTP, and answers sorted into "retry" and "refused".
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use apex_proto::ProblemDetails;
@@ -51,9 +52,11 @@ pub fn api_base(url: &str) -> String {
     format!("{with_scheme}/api/v1")
 }
 
+/// Shared by the worker's loop and its report tasks (hence the atomic index:
+/// a fail-over by one is seen by all).
 pub(crate) struct Coordinators {
     bases: Vec<String>,
-    current: usize,
+    current: AtomicUsize,
     http: reqwest::Client,
     token: String,
 }
@@ -66,7 +69,7 @@ impl Coordinators {
             .map_err(|e| e.to_string())?;
         Ok(Coordinators {
             bases: urls.iter().map(|u| api_base(u)).collect(),
-            current: 0,
+            current: AtomicUsize::new(0),
             http,
             token: token.to_string(),
         })
@@ -74,15 +77,18 @@ impl Coordinators {
 
     /// The coordinator currently spoken to.
     pub(crate) fn url(&self) -> &str {
-        &self.bases[self.current]
+        &self.bases[self.current.load(Ordering::Relaxed) % self.bases.len()]
     }
 
     /// Moves on to the next coordinator; `true` if there is another one.
-    pub(crate) fn fail_over(&mut self) -> bool {
+    pub(crate) fn fail_over(&self) -> bool {
         if self.bases.len() < 2 {
             return false;
         }
-        self.current = (self.current + 1) % self.bases.len();
+        let n = self.bases.len();
+        let _ = self
+            .current
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |c| Some((c + 1) % n));
         true
     }
 

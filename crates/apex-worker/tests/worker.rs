@@ -399,3 +399,42 @@ async fn a_lease_granted_while_shutting_down_is_handed_back_unevaluated() {
     assert_eq!(stats.releases, 1);
     assert_eq!(stats.evaluations, 0);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_next_lease_is_asked_for_while_a_batch_is_evaluated() {
+    let mut state = FakeState::new(TOKEN);
+    state.pending.extend(items("slow-zdt1", 12, zdt1_dim()));
+    let fake = FakeCoordinator::start(state).await.unwrap();
+    let mut cfg = config(vec![fake.url()]);
+    cfg.registry = slow_registry(Duration::from_millis(100));
+    let stats = run_until(cfg, fake.state.clone(), |s| s.results() == 12).await;
+    let s = fake.lock();
+    assert_eq!(s.grants.len(), 3, "batches of 4");
+    // The second lease was in hand before the first batch was reported, and
+    // so on: the worker never waits for a lease between batches.
+    assert_eq!(s.grants_before_report[0], 2, "{:?}", s.grants_before_report);
+    assert_eq!(s.grants_before_report[1], 3, "{:?}", s.grants_before_report);
+    assert_eq!(stats.evaluations, 12);
+    assert_eq!(stats.results_accepted, 12);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_threads_go_on_while_a_report_travels() {
+    let mut state = FakeState::new(TOKEN);
+    state.pending.extend(items("slow-zdt1", 12, zdt1_dim()));
+    // Each report takes longer to answer than a batch takes to evaluate.
+    state.report_delay = Duration::from_millis(500);
+    let fake = FakeCoordinator::start(state).await.unwrap();
+    let mut cfg = config(vec![fake.url()]);
+    cfg.registry = slow_registry(Duration::from_millis(100));
+    let started = std::time::Instant::now();
+    let stats = run_until(cfg, fake.state.clone(), |s| s.results() == 12).await;
+    let elapsed = started.elapsed();
+    let s = fake.lock();
+    assert!(s.overlapping_reports >= 1, "reports one after the other");
+    assert_eq!(s.reports.len(), 3);
+    assert_eq!(stats.results_accepted, 12);
+    // Three batches of 200 ms and three reports of 500 ms one after the other
+    // would take 2.1 s; overlapped, about 1.1 s.
+    assert!(elapsed < Duration::from_millis(1800), "{elapsed:?}");
+}
