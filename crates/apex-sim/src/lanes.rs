@@ -14,7 +14,8 @@
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-use wide::{f64x4, CmpGt};
+use bytemuck::cast;
+use wide::{f64x4, i64x4, CmpGt, CmpLt};
 
 /// Arithmetic on one lane (`f64`) or four (`f64x4`), with the functions the
 /// tyre model needs.
@@ -116,11 +117,11 @@ macro_rules! simd_lanes {
             }
             #[inline(always)]
             fn sin(self) -> Self {
-                <$t>::sin(self)
+                sin_cos_x4(self).0
             }
             #[inline(always)]
             fn cos(self) -> Self {
-                <$t>::cos(self)
+                sin_cos_x4(self).1
             }
             #[inline(always)]
             fn exp(self) -> Self {
@@ -144,7 +145,9 @@ macro_rules! simd_lanes {
             }
             #[inline(always)]
             fn positive_finite(self) -> $t {
-                self.cmp_gt(<$t>::ZERO) & self.is_finite()
+                // The same mask as `cmp_gt(0) & is_finite()`, without the
+                // integer steps (NaN fails both comparisons).
+                self.cmp_gt(<$t>::ZERO) & self.cmp_lt(<$t>::splat(f64::INFINITY))
             }
             #[inline(always)]
             fn select(mask: $t, value: Self, other: Self) -> Self {
@@ -156,6 +159,73 @@ macro_rules! simd_lanes {
 
 simd_lanes!(f64x4);
 
+/// `wide`'s `f64x4::sin_cos` bit for bit (Agner Fog's VCL algorithm), with
+/// the quadrant count kept in floating point while it is small: on the
+/// baseline x86-64 instruction set `wide` converts it to a 64-bit integer and
+/// compares it lane by lane in scalar code, most of the function's work at the
+/// tyre model's angles. Lanes at or beyond 2³¹ quadrants, and NaN, take
+/// `wide`'s own function.
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // `wide`'s coefficients, as written there
+fn sin_cos_x4(v: f64x4) -> (f64x4, f64x4) {
+    const P0SIN: f64 = -1.66666666666666307295E-1;
+    const P1SIN: f64 = 8.33333333332211858878E-3;
+    const P2SIN: f64 = -1.98412698295895385996E-4;
+    const P3SIN: f64 = 2.75573136213857245213E-6;
+    const P4SIN: f64 = -2.50507477628578072866E-8;
+    const P5SIN: f64 = 1.58962301576546568060E-10;
+    const P0COS: f64 = 4.16666666666665929218E-2;
+    const P1COS: f64 = -1.38888888888730564116E-3;
+    const P2COS: f64 = 2.48015872888517045348E-5;
+    const P3COS: f64 = -2.75573141792967388112E-7;
+    const P4COS: f64 = 2.08757008419747316778E-9;
+    const P5COS: f64 = -1.13585365213876817300E-11;
+    const DP1: f64 = 7.853981554508209228515625E-1 * 2.;
+    const DP2: f64 = 7.94662735614792836714E-9 * 2.;
+    const DP3: f64 = 3.06161699786838294307E-17 * 2.;
+    const TWO_OVER_PI: f64 = 2.0 / std::f64::consts::PI;
+    /// 2⁵²: adding and subtracting it rounds a non-negative number below 2⁵²
+    /// to an integer (`wide`'s `round` without SSE4.1).
+    const MAGIC: f64 = 4503599627370496.0;
+    let s = f64x4::splat;
+
+    let xa = v.abs();
+    let scaled = xa * s(TWO_OVER_PI);
+    if scaled.cmp_lt(s(2147483648.0)).move_mask() != 0b1111 {
+        return v.sin_cos();
+    }
+    // `scaled` ≥ +0, so `wide`'s round adds and subtracts the unsigned magic number.
+    let y = scaled + s(MAGIC) - s(MAGIC);
+    // y is an integer below 2³¹: the low bits of 2⁵² + y are the quadrant count q.
+    let q: i64x4 = cast(y + s(MAGIC));
+
+    let x = xa - y * s(DP1);
+    let x = x - y * s(DP2);
+    let x = x - y * s(DP3);
+
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    // polynomial_5!(x2, ...) of `wide`: c3·x + c2, times x², plus (c5·x + c4)·x⁴ + (c1·x + c0)
+    let poly = |c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, c5: f64| {
+        (s(c3) * x2 + s(c2)) * x4 + ((s(c5) * x2 + s(c4)) * x8 + (s(c1) * x2 + s(c0)))
+    };
+    let sp = poly(P0SIN, P1SIN, P2SIN, P3SIN, P4SIN, P5SIN);
+    let cp = poly(P0COS, P1COS, P2COS, P3COS, P4COS, P5COS);
+    let sn = (x * x2) * sp + x;
+    let cs = x4 * cp + (s(1.0) - x2 * s(0.5));
+
+    // Odd quadrants swap sine and cosine: a full-lane mask from q's lowest bit.
+    let swap: f64x4 = cast((q << 63) >> 63);
+    let sin1 = swap.blend(cs, sn);
+    let sign_sin = (q << 62) ^ cast::<f64x4, i64x4>(v);
+    let sin1 = sin1.flip_signs(cast(sign_sin));
+    let cos1 = swap.blend(sn, cs);
+    let sign_cos = ((q + i64x4::splat(1)) & i64x4::splat(2)) << 62;
+    let cos1 = cos1 ^ cast::<i64x4, f64x4>(sign_cos);
+    (sin1, cos1)
+}
+
 /// `atan` of four numbers at once.
 #[inline]
 pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
@@ -165,7 +235,7 @@ pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
 /// `(sin, cos)` of four angles at once.
 #[inline]
 pub(crate) fn sin_cos4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
-    let (s, c) = f64x4::from(x).sin_cos();
+    let (s, c) = sin_cos_x4(f64x4::from(x));
     (s.to_array(), c.to_array())
 }
 
@@ -192,6 +262,60 @@ mod tests {
             worst.iter().all(|&e| e < 1e-15),
             "relative errors {worst:?}"
         );
+    }
+
+    /// Bit patterns to try: the tyre model's range densely, then every scale.
+    fn probes() -> Vec<f64> {
+        let mut xs: Vec<f64> = (-40000..=40000).map(|k| k as f64 * 2.5e-4).collect();
+        let mut bits: u64 = 0x9E37_79B9_7F4A_7C15;
+        for _ in 0..200_000 {
+            // xorshift over all bit patterns: every exponent, NaNs and infinities
+            bits ^= bits << 13;
+            bits ^= bits >> 7;
+            bits ^= bits << 17;
+            xs.push(f64::from_bits(bits));
+        }
+        xs.extend([
+            0.0,
+            -0.0,
+            f64::INFINITY,
+            -f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            f64::MIN,
+            1.0e300,
+            3.0e9,
+            2147483648.0 * std::f64::consts::FRAC_PI_2,
+        ]);
+        xs
+    }
+
+    /// The fast `sin_cos` gives `wide`'s bits for every input.
+    #[test]
+    fn sin_cos_is_wides_bit_for_bit() {
+        for chunk in probes().chunks_exact(4) {
+            let v = f64x4::from([chunk[0], chunk[1], chunk[2], chunk[3]]);
+            let (s, c) = sin_cos_x4(v);
+            let (ws, wc) = v.sin_cos();
+            let bits = |l: f64x4| l.to_array().map(f64::to_bits);
+            assert_eq!(bits(s), bits(ws), "sin of {chunk:?}");
+            assert_eq!(bits(c), bits(wc), "cos of {chunk:?}");
+            // and a fast lane next to a slow one
+            let mixed = f64x4::from([chunk[0], 0.5, -1.25, chunk[3]]);
+            assert_eq!(bits(sin_cos_x4(mixed).0), bits(mixed.sin_cos().0));
+        }
+    }
+
+    /// `positive_finite` is `wide`'s `cmp_gt(0) & is_finite()`.
+    #[test]
+    fn positive_finite_is_wides_mask() {
+        for chunk in probes().chunks_exact(4) {
+            let v = f64x4::from([chunk[0], chunk[1], chunk[2], chunk[3]]);
+            let want = v.cmp_gt(f64x4::ZERO) & v.is_finite();
+            assert_eq!(v.positive_finite().move_mask(), want.move_mask());
+        }
     }
 
     #[test]
