@@ -15,7 +15,7 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use bytemuck::cast;
-use wide::{f64x4, i64x4, CmpGt, CmpLt};
+use wide::{f64x2, f64x4, i64x2, i64x4, CmpGt, CmpLt};
 
 /// Arithmetic on one lane (`f64`) or four (`f64x4`), with the functions the
 /// tyre model needs.
@@ -104,7 +104,7 @@ impl Lanes for f64 {
 /// The SIMD lanes (`wide`'s types share these methods' names: `f64x2` would
 /// be one more line; it measured no faster than `f64x4` here).
 macro_rules! simd_lanes {
-    ($t:ty) => {
+    ($t:ty, $sin_cos:ident) => {
         impl Lanes for $t {
             type Mask = $t;
             #[inline(always)]
@@ -117,11 +117,11 @@ macro_rules! simd_lanes {
             }
             #[inline(always)]
             fn sin(self) -> Self {
-                sin_cos_x4(self).0
+                $sin_cos(self).0
             }
             #[inline(always)]
             fn cos(self) -> Self {
-                sin_cos_x4(self).1
+                $sin_cos(self).1
             }
             #[inline(always)]
             fn exp(self) -> Self {
@@ -157,74 +157,82 @@ macro_rules! simd_lanes {
     };
 }
 
-simd_lanes!(f64x4);
+simd_lanes!(f64x2, sin_cos_x2);
+simd_lanes!(f64x4, sin_cos_x4);
 
-/// `wide`'s `f64x4::sin_cos` bit for bit (Agner Fog's VCL algorithm), with
+/// `wide`'s `sin_cos` bit for bit (Agner Fog's VCL algorithm), with
 /// the quadrant count kept in floating point while it is small: on the
 /// baseline x86-64 instruction set `wide` converts it to a 64-bit integer and
 /// compares it lane by lane in scalar code, most of the function's work at the
 /// tyre model's angles. Lanes at or beyond 2³¹ quadrants, and NaN, take
 /// `wide`'s own function.
-#[inline(always)]
-#[allow(clippy::excessive_precision)] // `wide`'s coefficients, as written there
-fn sin_cos_x4(v: f64x4) -> (f64x4, f64x4) {
-    const P0SIN: f64 = -1.66666666666666307295E-1;
-    const P1SIN: f64 = 8.33333333332211858878E-3;
-    const P2SIN: f64 = -1.98412698295895385996E-4;
-    const P3SIN: f64 = 2.75573136213857245213E-6;
-    const P4SIN: f64 = -2.50507477628578072866E-8;
-    const P5SIN: f64 = 1.58962301576546568060E-10;
-    const P0COS: f64 = 4.16666666666665929218E-2;
-    const P1COS: f64 = -1.38888888888730564116E-3;
-    const P2COS: f64 = 2.48015872888517045348E-5;
-    const P3COS: f64 = -2.75573141792967388112E-7;
-    const P4COS: f64 = 2.08757008419747316778E-9;
-    const P5COS: f64 = -1.13585365213876817300E-11;
-    const DP1: f64 = 7.853981554508209228515625E-1 * 2.;
-    const DP2: f64 = 7.94662735614792836714E-9 * 2.;
-    const DP3: f64 = 3.06161699786838294307E-17 * 2.;
-    const TWO_OVER_PI: f64 = 2.0 / std::f64::consts::PI;
-    /// 2⁵²: adding and subtracting it rounds a non-negative number below 2⁵²
-    /// to an integer (`wide`'s `round` without SSE4.1).
-    const MAGIC: f64 = 4503599627370496.0;
-    let s = f64x4::splat;
+macro_rules! sin_cos_lanes {
+    ($name:ident, $t:ty, $i:ty, $all:expr) => {
+        #[inline(always)]
+        #[allow(clippy::excessive_precision)] // `wide`'s coefficients, as written there
+        fn $name(v: $t) -> ($t, $t) {
+            const P0SIN: f64 = -1.66666666666666307295E-1;
+            const P1SIN: f64 = 8.33333333332211858878E-3;
+            const P2SIN: f64 = -1.98412698295895385996E-4;
+            const P3SIN: f64 = 2.75573136213857245213E-6;
+            const P4SIN: f64 = -2.50507477628578072866E-8;
+            const P5SIN: f64 = 1.58962301576546568060E-10;
+            const P0COS: f64 = 4.16666666666665929218E-2;
+            const P1COS: f64 = -1.38888888888730564116E-3;
+            const P2COS: f64 = 2.48015872888517045348E-5;
+            const P3COS: f64 = -2.75573141792967388112E-7;
+            const P4COS: f64 = 2.08757008419747316778E-9;
+            const P5COS: f64 = -1.13585365213876817300E-11;
+            const DP1: f64 = 7.853981554508209228515625E-1 * 2.;
+            const DP2: f64 = 7.94662735614792836714E-9 * 2.;
+            const DP3: f64 = 3.06161699786838294307E-17 * 2.;
+            const TWO_OVER_PI: f64 = 2.0 / std::f64::consts::PI;
+            /// 2⁵²: adding and subtracting it rounds a non-negative number below 2⁵²
+            /// to an integer (`wide`'s `round` without SSE4.1).
+            const MAGIC: f64 = 4503599627370496.0;
+            let s = <$t>::splat;
 
-    let xa = v.abs();
-    let scaled = xa * s(TWO_OVER_PI);
-    if scaled.cmp_lt(s(2147483648.0)).move_mask() != 0b1111 {
-        return v.sin_cos();
-    }
-    // `scaled` ≥ +0, so `wide`'s round adds and subtracts the unsigned magic number.
-    let y = scaled + s(MAGIC) - s(MAGIC);
-    // y is an integer below 2³¹: the low bits of 2⁵² + y are the quadrant count q.
-    let q: i64x4 = cast(y + s(MAGIC));
+            let xa = v.abs();
+            let scaled = xa * s(TWO_OVER_PI);
+            if scaled.cmp_lt(s(2147483648.0)).move_mask() != $all {
+                return v.sin_cos();
+            }
+            // `scaled` ≥ +0, so `wide`'s round adds and subtracts the unsigned magic number.
+            let y = scaled + s(MAGIC) - s(MAGIC);
+            // y is an integer below 2³¹: the low bits of 2⁵² + y are the quadrant count q.
+            let q: $i = cast(y + s(MAGIC));
 
-    let x = xa - y * s(DP1);
-    let x = x - y * s(DP2);
-    let x = x - y * s(DP3);
+            let x = xa - y * s(DP1);
+            let x = x - y * s(DP2);
+            let x = x - y * s(DP3);
 
-    let x2 = x * x;
-    let x4 = x2 * x2;
-    let x8 = x4 * x4;
-    // polynomial_5!(x2, ...) of `wide`: c3·x + c2, times x², plus (c5·x + c4)·x⁴ + (c1·x + c0)
-    let poly = |c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, c5: f64| {
-        (s(c3) * x2 + s(c2)) * x4 + ((s(c5) * x2 + s(c4)) * x8 + (s(c1) * x2 + s(c0)))
+            let x2 = x * x;
+            let x4 = x2 * x2;
+            let x8 = x4 * x4;
+            // polynomial_5!(x2, ...) of `wide`: c3·x + c2, times x², plus (c5·x + c4)·x⁴ + (c1·x + c0)
+            let poly = |c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, c5: f64| {
+                (s(c3) * x2 + s(c2)) * x4 + ((s(c5) * x2 + s(c4)) * x8 + (s(c1) * x2 + s(c0)))
+            };
+            let sp = poly(P0SIN, P1SIN, P2SIN, P3SIN, P4SIN, P5SIN);
+            let cp = poly(P0COS, P1COS, P2COS, P3COS, P4COS, P5COS);
+            let sn = (x * x2) * sp + x;
+            let cs = x4 * cp + (s(1.0) - x2 * s(0.5));
+
+            // Odd quadrants swap sine and cosine: a full-lane mask from q's lowest bit.
+            let swap: $t = cast((q << 63) >> 63);
+            let sin1 = swap.blend(cs, sn);
+            let sign_sin = (q << 62) ^ cast::<$t, $i>(v);
+            let sin1 = sin1.flip_signs(cast(sign_sin));
+            let cos1 = swap.blend(sn, cs);
+            let sign_cos = ((q + <$i>::splat(1)) & <$i>::splat(2)) << 62;
+            let cos1 = cos1 ^ cast::<$i, $t>(sign_cos);
+            (sin1, cos1)
+        }
     };
-    let sp = poly(P0SIN, P1SIN, P2SIN, P3SIN, P4SIN, P5SIN);
-    let cp = poly(P0COS, P1COS, P2COS, P3COS, P4COS, P5COS);
-    let sn = (x * x2) * sp + x;
-    let cs = x4 * cp + (s(1.0) - x2 * s(0.5));
-
-    // Odd quadrants swap sine and cosine: a full-lane mask from q's lowest bit.
-    let swap: f64x4 = cast((q << 63) >> 63);
-    let sin1 = swap.blend(cs, sn);
-    let sign_sin = (q << 62) ^ cast::<f64x4, i64x4>(v);
-    let sin1 = sin1.flip_signs(cast(sign_sin));
-    let cos1 = swap.blend(sn, cs);
-    let sign_cos = ((q + i64x4::splat(1)) & i64x4::splat(2)) << 62;
-    let cos1 = cos1 ^ cast::<i64x4, f64x4>(sign_cos);
-    (sin1, cos1)
 }
+
+sin_cos_lanes!(sin_cos_x2, f64x2, i64x2, 0b11);
+sin_cos_lanes!(sin_cos_x4, f64x4, i64x4, 0b1111);
 
 /// `atan` of four numbers at once.
 #[inline]

@@ -299,7 +299,9 @@ impl LineProfile {
     pub fn at(&self, s_m: f64) -> LinePoint {
         let last = self.points.len() - 1;
         let f = (s_m / self.spacing_m).clamp(0.0, last as f64);
-        let i = (f.floor() as usize).min(last.saturating_sub(1));
+        // `as` truncates towards zero and saturates (NaN: 0): for every f the
+        // same index as `f.floor() as usize`, without a call to `floor` (no SSE4.1).
+        let i = (f as usize).min(last.saturating_sub(1));
         let (a, b) = (&self.points[i], &self.points[(i + 1).min(last)]);
         let t = f - i as f64;
         let lerp = |p: f64, q: f64| p + t * (q - p);
@@ -317,7 +319,8 @@ impl LineProfile {
     /// Index of the last sample at or before the centre-line arc length `s`.
     pub fn index_at(&self, s_m: f64) -> usize {
         // A hair of tolerance so that an s on the grid is not put one sample back by rounding.
-        ((s_m / self.spacing_m + 1e-9).floor().max(0.0) as usize).min(self.points.len() - 1)
+        // `as` truncates and saturates (NaN: 0): `floor().max(0.0)` without the call.
+        ((s_m / self.spacing_m + 1e-9) as usize).min(self.points.len() - 1)
     }
 
     /// How close the line comes to the road edges: the smallest distance from

@@ -212,7 +212,9 @@ impl QssProfile {
     pub fn at(&self, s_m: f64) -> (f64, f64) {
         let last = self.points.len() - 1;
         let f = (s_m / self.spacing_m).clamp(0.0, last as f64);
-        let i = (f.floor() as usize).min(last.saturating_sub(1));
+        // `as` truncates towards zero and saturates (NaN: 0): for every f the
+        // same index as `f.floor() as usize`, without a call to `floor` (no SSE4.1).
+        let i = (f as usize).min(last.saturating_sub(1));
         let (a, b) = (&self.points[i], &self.points[(i + 1).min(last)]);
         let t = f - i as f64;
         (
@@ -230,7 +232,9 @@ impl QssProfile {
     pub fn point_at(&self, s_m: f64) -> QssPoint {
         let last = self.points.len() - 1;
         let f = (s_m / self.spacing_m).clamp(0.0, last as f64);
-        let i = (f.floor() as usize).min(last.saturating_sub(1));
+        // `as` truncates towards zero and saturates (NaN: 0): for every f the
+        // same index as `f.floor() as usize`, without a call to `floor` (no SSE4.1).
+        let i = (f as usize).min(last.saturating_sub(1));
         let (a, b) = (&self.points[i], &self.points[(i + 1).min(last)]);
         let t = f - i as f64;
         let lerp = |p: f64, q: f64| p + t * (q - p);

@@ -261,6 +261,32 @@ pub struct Track {
     projects_tyres: bool,
     /// Where this section lies on its circuit, if it is one.
     circuit: Option<CircuitWindow>,
+    /// The cosine and sine of each table point's heading, what
+    /// [`Track::project`] turns by: computed once, not at every projection.
+    heading_trig: HeadingTrig,
+}
+
+/// `(cos, sin)` of the headings of a centre-line table, point by point
+/// (shared: a clone of the track does not copy it).
+#[derive(Clone, Default)]
+struct HeadingTrig(std::sync::Arc<[(f64, f64)]>);
+
+impl HeadingTrig {
+    fn of(table: &[CentrePoint]) -> HeadingTrig {
+        HeadingTrig(
+            table
+                .iter()
+                .map(|p| (p.heading_rad.cos(), p.heading_rad.sin()))
+                .collect(),
+        )
+    }
+}
+
+impl std::fmt::Debug for HeadingTrig {
+    /// Derived from the table: not repeated.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "HeadingTrig({} points)", self.0.len())
+    }
 }
 
 /// The place of a section on its circuit.
@@ -368,6 +394,7 @@ impl Track {
 
     fn from_segments(params: TrackParams, table: Vec<CentrePoint>) -> Track {
         Track {
+            heading_trig: HeadingTrig::of(&table),
             name: params.name.clone(),
             environment: params.environment.clone(),
             table,
@@ -427,6 +454,7 @@ impl Track {
             );
         }
         Ok(Track {
+            heading_trig: HeadingTrig::of(&table),
             name: layout.name,
             environment: layout.environment,
             table,
@@ -547,6 +575,7 @@ impl Track {
             q.curvature_per_m = -q.curvature_per_m;
             std::mem::swap(&mut q.width_left_m, &mut q.width_right_m);
         }
+        t.heading_trig = HeadingTrig::of(&t.table);
         for c in &mut t.curbs {
             c.side = c.side.opposite();
         }
@@ -590,7 +619,9 @@ impl Track {
     fn bracket(&self, s_m: f64) -> (&CentrePoint, &CentrePoint, f64) {
         let last = self.table.len() - 1;
         let f = (s_m / self.spacing_m).clamp(0.0, last as f64);
-        let i = (f.floor() as usize).min(last.saturating_sub(1));
+        // `as` truncates towards zero and saturates (NaN: 0): for every f the
+        // same index as `f.floor() as usize`, without a call to `floor` (no SSE4.1).
+        let i = (f as usize).min(last.saturating_sub(1));
         (&self.table[i], &self.table[(i + 1).min(last)], f - i as f64)
     }
 
@@ -649,7 +680,7 @@ impl Track {
         *hint = i;
         // Refine within the neighbouring chord by projecting on the local tangent.
         let p = &self.table[i];
-        let (c, sn) = (p.heading_rad.cos(), p.heading_rad.sin());
+        let (c, sn) = self.heading_trig.0[i];
         let dx = x_m - p.x_m;
         let dy = y_m - p.y_m;
         let along = dx * c + dy * sn;

@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use wide::f64x4;
+use wide::f64x2;
 
 use crate::lanes::Lanes;
 use crate::ParamError;
@@ -326,30 +326,41 @@ impl MagicFormula52 {
         }
     }
 
-    /// The same for four tyres at once, four lanes wide (see [`crate::lanes`]).
+    /// The same for four tyres at once, in SIMD lanes (see [`crate::lanes`]):
+    /// two passes of two lanes, the same operations on each lane as four lanes
+    /// in one pass (baseline x86-64 has two-lane registers), with half the
+    /// values live at once, so fewer spilled to the stack.
     pub fn steady_state_wheels(&self, inputs: &[TyreInputs; 4]) -> [TyreForces; 4] {
-        let lane = |f: fn(&TyreInputs) -> f64| f64x4::from(inputs.each_ref().map(f));
-        let f = self.forces(
-            lane(|i| i.fz_n),
-            lane(|i| i.slip_ratio),
-            lane(|i| i.slip_angle_rad),
-            lane(|i| i.lean_rad),
-            lane(|i| i.road_friction),
-        );
-        let (fx, fy, mz, trail, k) = (
-            f.fx_n.to_array(),
-            f.fy_n.to_array(),
-            f.mz_nm.to_array(),
-            f.pneumatic_trail_m.to_array(),
-            f.slip_stiffness_over_peak.to_array(),
-        );
-        std::array::from_fn(|i| TyreForces {
-            fx_n: fx[i],
-            fy_n: fy[i],
-            mz_nm: mz[i],
-            pneumatic_trail_m: trail[i],
-            slip_stiffness_over_peak: k[i],
-        })
+        // A closure (not inlined, called twice) measured fewer instructions
+        // than two inlined copies or a function of its own.
+        let pair = |a: &TyreInputs, b: &TyreInputs| {
+            let lane = |f: fn(&TyreInputs) -> f64| f64x2::from([f(a), f(b)]);
+            let f = self.forces(
+                lane(|i| i.fz_n),
+                lane(|i| i.slip_ratio),
+                lane(|i| i.slip_angle_rad),
+                lane(|i| i.lean_rad),
+                lane(|i| i.road_friction),
+            );
+            let (fx, fy, mz, trail, k) = (
+                f.fx_n.to_array(),
+                f.fy_n.to_array(),
+                f.mz_nm.to_array(),
+                f.pneumatic_trail_m.to_array(),
+                f.slip_stiffness_over_peak.to_array(),
+            );
+            let wheel = |i: usize| TyreForces {
+                fx_n: fx[i],
+                fy_n: fy[i],
+                mz_nm: mz[i],
+                pneumatic_trail_m: trail[i],
+                slip_stiffness_over_peak: k[i],
+            };
+            [wheel(0), wheel(1)]
+        };
+        let [fl, fr] = pair(&inputs[0], &inputs[1]);
+        let [rl, rr] = pair(&inputs[2], &inputs[3]);
+        [fl, fr, rl, rr]
     }
 
     /// The camber/load friction potential factor μ_γ (see field docs).
