@@ -15,7 +15,7 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use bytemuck::cast;
-use wide::{f64x2, f64x4, i64x2, i64x4, CmpGt, CmpLt};
+use wide::{f64x2, f64x4, i64x2, i64x4, CmpGe, CmpGt, CmpLe, CmpLt};
 
 /// Arithmetic on one lane (`f64`) or four (`f64x4`), with the functions the
 /// tyre model needs.
@@ -104,7 +104,7 @@ impl Lanes for f64 {
 /// The SIMD lanes (`wide`'s types share these methods' names: `f64x2` would
 /// be one more line; it measured no faster than `f64x4` here).
 macro_rules! simd_lanes {
-    ($t:ty, $sin_cos:ident) => {
+    ($t:ty, $sin_cos:ident, $atan:ident) => {
         impl Lanes for $t {
             type Mask = $t;
             #[inline(always)]
@@ -113,7 +113,7 @@ macro_rules! simd_lanes {
             }
             #[inline(always)]
             fn atan(self) -> Self {
-                <$t>::atan(self)
+                $atan(self)
             }
             #[inline(always)]
             fn sin(self) -> Self {
@@ -157,8 +157,8 @@ macro_rules! simd_lanes {
     };
 }
 
-simd_lanes!(f64x2, sin_cos_x2);
-simd_lanes!(f64x4, sin_cos_x4);
+simd_lanes!(f64x2, sin_cos_x2, atan_x2);
+simd_lanes!(f64x4, sin_cos_x4, atan_x4);
 
 /// `wide`'s `sin_cos` bit for bit (Agner Fog's VCL algorithm), with
 /// the quadrant count kept in floating point while it is small: on the
@@ -234,10 +234,70 @@ macro_rules! sin_cos_lanes {
 sin_cos_lanes!(sin_cos_x2, f64x2, i64x2, 0b11);
 sin_cos_lanes!(sin_cos_x4, f64x4, i64x4, 0b1111);
 
+/// `wide`'s `atan` bit for bit (Agner Fog's VCL algorithm, Cephes'
+/// coefficients) with two steps made cheaper on baseline x86-64: the offset
+/// `s + fac` added to the medium and big ranges is one constant per range
+/// (the same sums, rounded once either way), and the sign mask comes from an
+/// arithmetic shift alone.
+macro_rules! atan_lanes {
+    ($name:ident, $t:ty, $i:ty) => {
+        #[inline(always)]
+        #[allow(clippy::excessive_precision)] // `wide`'s coefficients, as written there
+        fn $name(v: $t) -> $t {
+            const MORE_BITS: f64 = 6.123233995736765886130E-17;
+            const MORE_BITS_O2: f64 = 6.123233995736765886130E-17 * 0.5;
+            const T3PO8: f64 = std::f64::consts::SQRT_2 + 1.0;
+            const P4: f64 = -8.750608600031904122785E-1;
+            const P3: f64 = -1.615753718733365076637E1;
+            const P2: f64 = -7.500855792314704667340E1;
+            const P1: f64 = -1.228866684490136173410E2;
+            const P0: f64 = -6.485021904942025371773E1;
+            const Q4: f64 = 2.485846490142306297962E1;
+            const Q3: f64 = 1.650270098316988542046E2;
+            const Q2: f64 = 4.328810604912902668951E2;
+            const Q1: f64 = 4.853903996359136964868E2;
+            const Q0: f64 = 1.945506571482613964425E2;
+            /// `s + fac` of the medium range (`0.66 ≤ |x| ≤ 1 + √2`) and of the big one.
+            const MEDIUM: f64 = std::f64::consts::FRAC_PI_4 + MORE_BITS_O2;
+            const BIG: f64 = std::f64::consts::FRAC_PI_2 + MORE_BITS;
+            let s = <$t>::splat;
+
+            let t = v.abs();
+            let notbig = t.cmp_le(s(T3PO8));
+            let notsmal = t.cmp_ge(s(0.66));
+            // small: 0 (+0 + +0); NaN: both masks clear, 0 as well
+            let offset = notsmal & notbig.blend(s(MEDIUM), s(BIG));
+
+            // small: z = t / 1; medium: z = (t − 1) / (t + 1); big: z = −1 / t
+            let a = notbig & t;
+            let a = notsmal.blend(a - s(1.0), a);
+            let b = notbig & s(1.0);
+            let b = notsmal.blend(b + t, b);
+            let z = a / b;
+            let zz = z * z;
+
+            // polynomial_4!(zz, P0..P4) and polynomial_5n!(zz, Q0..Q4) of `wide`
+            let x2 = zz * zz;
+            let x4 = x2 * x2;
+            let px = ((s(P3) * zz + s(P2)) * x2 + (s(P1) * zz + s(P0))) + s(P4) * x4;
+            let qx = x2 * (zz * s(Q3) + s(Q2)) + (x4 * (s(Q4) + zz) + (zz * s(Q1) + s(Q0)));
+
+            let re = (px / qx) * (z * zz) + z;
+            let re = re + offset;
+            // negative inputs: 0 − re (`wide`'s negation)
+            let negative: $t = cast(cast::<$t, $i>(v) >> 63);
+            negative.blend(<$t>::ZERO - re, re)
+        }
+    };
+}
+
+atan_lanes!(atan_x2, f64x2, i64x2);
+atan_lanes!(atan_x4, f64x4, i64x4);
+
 /// `atan` of four numbers at once.
 #[inline]
 pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
-    f64x4::from(x).atan().to_array()
+    atan_x4(f64x4::from(x)).to_array()
 }
 
 /// `(sin, cos)` of four angles at once.
@@ -313,6 +373,26 @@ mod tests {
             // and a fast lane next to a slow one
             let mixed = f64x4::from([chunk[0], 0.5, -1.25, chunk[3]]);
             assert_eq!(bits(sin_cos_x4(mixed).0), bits(mixed.sin_cos().0));
+        }
+    }
+
+    /// The fast `atan` gives `wide`'s bits for every input.
+    #[test]
+    fn atan_is_wides_bit_for_bit() {
+        let bits2 = |l: f64x2| l.to_array().map(f64::to_bits);
+        let bits4 = |l: f64x4| l.to_array().map(f64::to_bits);
+        for chunk in probes().chunks_exact(4) {
+            let v = f64x4::from([chunk[0], chunk[1], chunk[2], chunk[3]]);
+            assert_eq!(bits4(atan_x4(v)), bits4(v.atan()), "atan of {chunk:?}");
+            let w = f64x2::from([chunk[0], chunk[1]]);
+            assert_eq!(bits2(atan_x2(w)), bits2(w.atan()), "atan of {chunk:?}");
+            let (s, c) = sin_cos_x2(w);
+            let (ws, wc) = w.sin_cos();
+            assert_eq!(
+                (bits2(s), bits2(c)),
+                (bits2(ws), bits2(wc)),
+                "sin_cos of {chunk:?}"
+            );
         }
     }
 
