@@ -104,7 +104,7 @@ impl Lanes for f64 {
 /// The SIMD lanes (`wide`'s types share these methods' names: `f64x2` would
 /// be one more line; it measured no faster than `f64x4` here).
 macro_rules! simd_lanes {
-    ($t:ty, $sin_cos:ident, $atan:ident) => {
+    ($t:ty, $sin_cos:ident, $atan:ident, $exp:ident) => {
         impl Lanes for $t {
             type Mask = $t;
             #[inline(always)]
@@ -125,7 +125,7 @@ macro_rules! simd_lanes {
             }
             #[inline(always)]
             fn exp(self) -> Self {
-                <$t>::exp(self)
+                $exp(self)
             }
             #[inline(always)]
             fn sqrt(self) -> Self {
@@ -157,8 +157,8 @@ macro_rules! simd_lanes {
     };
 }
 
-simd_lanes!(f64x2, sin_cos_x2, atan_x2);
-simd_lanes!(f64x4, sin_cos_x4, atan_x4);
+simd_lanes!(f64x2, sin_cos_x2, atan_x2, exp_x2);
+simd_lanes!(f64x4, sin_cos_x4, atan_x4, exp_x4);
 
 /// `wide`'s `sin_cos` bit for bit (Agner Fog's VCL algorithm), with
 /// the quadrant count kept in floating point while it is small: on the
@@ -294,6 +294,54 @@ macro_rules! atan_lanes {
 atan_lanes!(atan_x2, f64x2, i64x2);
 atan_lanes!(atan_x4, f64x4, i64x4);
 
+/// `wide`'s `exp` bit for bit (Agner Fog's VCL algorithm) with the range
+/// check made of one comparison: `|x| < 708.39` already fails for NaN and
+/// the infinities, so `wide`'s `& is_finite()` (integer steps on baseline
+/// x86-64) changes no lane.
+macro_rules! exp_lanes {
+    ($name:ident, $t:ty, $i:ty) => {
+        #[inline(always)]
+        #[allow(clippy::excessive_precision)] // `wide`'s coefficients, as written there
+        fn $name(v: $t) -> $t {
+            const P2: f64 = 1.0 / 2.0;
+            const P3: f64 = 1.0 / 6.0;
+            const P4: f64 = 1. / 24.;
+            const P5: f64 = 1. / 120.;
+            const P6: f64 = 1. / 720.;
+            const P7: f64 = 1. / 5040.;
+            const P8: f64 = 1. / 40320.;
+            const P9: f64 = 1. / 362880.;
+            const P10: f64 = 1. / 3628800.;
+            const P11: f64 = 1. / 39916800.;
+            const P12: f64 = 1. / 479001600.;
+            const P13: f64 = 1. / 6227020800.;
+            const LN2D_HI: f64 = 0.693145751953125;
+            const LN2D_LO: f64 = 1.42860682030941723212E-6;
+            let s = <$t>::splat;
+
+            let r = (v * s(std::f64::consts::LOG2_E)).round();
+            let x = v - r * s(LN2D_HI);
+            let x = x - r * s(LN2D_LO);
+            // polynomial_13!(x, P2..P13) of `wide`
+            let x2 = x * x;
+            let x4 = x2 * x2;
+            let x8 = x4 * x4;
+            let z = x8
+                * (x4 * (x * s(P13) + s(P12)) + (x2 * (x * s(P11) + s(P10)) + (x * s(P9) + s(P8))))
+                + (x4 * (x2 * (x * s(P7) + s(P6)) + (x * s(P5) + s(P4)))
+                    + (x2 * (x * s(P3) + s(P2)) + x));
+            // 2^r: r + 1023 in the exponent field (`wide`'s vm_pow2n)
+            let biased = r + (s(1023.0) + s(4503599627370496.0));
+            let n2: $t = cast(cast::<$t, $i>(biased) << 52);
+            let z = (z + s(1.0)) * n2;
+            v.abs().cmp_lt(s(708.39)).blend(z, <$t>::ZERO)
+        }
+    };
+}
+
+exp_lanes!(exp_x2, f64x2, i64x2);
+exp_lanes!(exp_x4, f64x4, i64x4);
+
 /// `atan` of four numbers at once.
 #[inline]
 pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
@@ -376,9 +424,9 @@ mod tests {
         }
     }
 
-    /// The fast `atan` gives `wide`'s bits for every input.
+    /// The fast `atan`, `exp` (and two-lane `sin_cos`) give `wide`'s bits for every input.
     #[test]
-    fn atan_is_wides_bit_for_bit() {
+    fn atan_and_exp_are_wides_bit_for_bit() {
         let bits2 = |l: f64x2| l.to_array().map(f64::to_bits);
         let bits4 = |l: f64x4| l.to_array().map(f64::to_bits);
         for chunk in probes().chunks_exact(4) {
@@ -386,6 +434,8 @@ mod tests {
             assert_eq!(bits4(atan_x4(v)), bits4(v.atan()), "atan of {chunk:?}");
             let w = f64x2::from([chunk[0], chunk[1]]);
             assert_eq!(bits2(atan_x2(w)), bits2(w.atan()), "atan of {chunk:?}");
+            assert_eq!(bits4(exp_x4(v)), bits4(v.exp()), "exp of {chunk:?}");
+            assert_eq!(bits2(exp_x2(w)), bits2(w.exp()), "exp of {chunk:?}");
             let (s, c) = sin_cos_x2(w);
             let (ws, wc) = w.sin_cos();
             assert_eq!(

@@ -231,7 +231,8 @@ impl Vehicle {
             if rpm > max_rpm {
                 continue;
             }
-            let force = self.powertrain.engine_map(rpm.max(pt.idle_rpm)).0 * ratio;
+            // the full-load torque alone (`engine_map` interpolates the drag map too)
+            let force = powertrain::interp(&pt.full_load_torque, rpm.max(pt.idle_rpm)) * ratio;
             if best.is_none_or(|(_, f)| force > f) {
                 best = Some((i as i8 + 1, force));
             }
