@@ -661,20 +661,30 @@ impl Track {
         let mut i = (*hint).min(last);
         // Walk downhill in distance; the table is dense and the car moves less
         // than a few samples per step, so this converges in a handful of moves.
+        // Each distance is computed once, and a walk that has moved one way
+        // does not look back: the point it left is farther than where it is
+        // (the same point as trying both neighbours at every move).
         let mut best = d2(i);
-        loop {
-            let mut moved = false;
-            if i < last && d2(i + 1) < best {
+        let mut forward = false;
+        while i < last {
+            let d = d2(i + 1);
+            if d < best {
                 i += 1;
-                best = d2(i);
-                moved = true;
-            } else if i > 0 && d2(i - 1) < best {
-                i -= 1;
-                best = d2(i);
-                moved = true;
-            }
-            if !moved {
+                best = d;
+                forward = true;
+            } else {
                 break;
+            }
+        }
+        if !forward {
+            while i > 0 {
+                let d = d2(i - 1);
+                if d < best {
+                    i -= 1;
+                    best = d;
+                } else {
+                    break;
+                }
             }
         }
         *hint = i;
