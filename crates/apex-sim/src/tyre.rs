@@ -83,7 +83,37 @@ pub enum TyreParams {
     MagicFormula52(MagicFormula52),
 }
 
+/// A tyre model's coefficients in SIMD lanes, made once for a vehicle.
+#[derive(Debug, Clone)]
+pub(crate) enum WheelCoefficients {
+    MagicFormula52(Coefficients<f64x2>),
+}
+
 impl TyreParams {
+    /// What [`TyreParams::steady_state_wheels_with`] reads: made once.
+    pub(crate) fn wheel_coefficients(&self) -> WheelCoefficients {
+        match self {
+            TyreParams::MagicFormula52(mf) => {
+                WheelCoefficients::MagicFormula52(Coefficients::of(mf))
+            }
+        }
+    }
+
+    /// [`TyreModel::steady_state_wheels`] with the coefficients of
+    /// [`TyreParams::wheel_coefficients`] (of this model: the same forces).
+    #[inline]
+    pub(crate) fn steady_state_wheels_with(
+        &self,
+        coefficients: &WheelCoefficients,
+        inputs: &[TyreInputs; 4],
+    ) -> [TyreForces; 4] {
+        match (self, coefficients) {
+            (TyreParams::MagicFormula52(mf), WheelCoefficients::MagicFormula52(c)) => {
+                mf.steady_state_wheels_with(c, inputs)
+            }
+        }
+    }
+
     pub(crate) fn validate(&self, file: &str) -> Result<(), ParamError> {
         match self {
             TyreParams::MagicFormula52(mf) => mf.validate(file),
@@ -209,10 +239,109 @@ pub struct MagicFormula52 {
     pub camber_friction_curvature_per_rad2: f64,
 }
 
+/// The coefficients of a [`MagicFormula52`] as its formula reads them, each
+/// one number or the same number in every SIMD lane, with the products of
+/// two coefficients it uses (rounded as the formula rounded them). Splatting
+/// them once per vehicle rather than at every call saves a load and a shuffle
+/// per coefficient and pass.
+#[derive(Debug, Clone)]
+pub(crate) struct Coefficients<T> {
+    fnomin_n: T,
+    lmu: T,
+    optimal_lean_rad: T,
+    optimal_lean_rad_squared: T,
+    camber_friction_curvature_per_rad2: T,
+    pcx1: T,
+    pdx1: T,
+    pdx2: T,
+    pex1: T,
+    pex2: T,
+    pex3: T,
+    pex4: T,
+    pkx1: T,
+    pkx2: T,
+    pkx3: T,
+    lkx: T,
+    pcy1: T,
+    pdy1: T,
+    pdy2: T,
+    pey1: T,
+    pey2: T,
+    /// `pky1 · F_z0`, `pky2 · F_z0`.
+    pky1_fnomin: T,
+    pky2_fnomin: T,
+    lky: T,
+    camber_thrust_per_rad: T,
+    rbx1: T,
+    rbx2: T,
+    rex1: T,
+    rex2: T,
+    rby1: T,
+    rby2: T,
+    rey1: T,
+    rey2: T,
+    /// The shape factors of `cos(C atan(y))`, each with whether it is 1.
+    rcx1: (bool, T),
+    rcy1: (bool, T),
+    qcz1: (bool, T),
+    qbz1: T,
+    qez1: T,
+    /// `qdz1 · R0`.
+    qdz1_r0: T,
+}
+
+impl<T: Lanes> Coefficients<T> {
+    pub(crate) fn of(mf: &MagicFormula52) -> Coefficients<T> {
+        let s = T::splat;
+        let shape = |c: f64| (c == 1.0, s(c));
+        Coefficients {
+            fnomin_n: s(mf.fnomin_n),
+            lmu: s(mf.lmu),
+            optimal_lean_rad: s(mf.optimal_lean_rad),
+            optimal_lean_rad_squared: s(mf.optimal_lean_rad * mf.optimal_lean_rad),
+            camber_friction_curvature_per_rad2: s(mf.camber_friction_curvature_per_rad2),
+            pcx1: s(mf.pcx1),
+            pdx1: s(mf.pdx1),
+            pdx2: s(mf.pdx2),
+            pex1: s(mf.pex1),
+            pex2: s(mf.pex2),
+            pex3: s(mf.pex3),
+            pex4: s(mf.pex4),
+            pkx1: s(mf.pkx1),
+            pkx2: s(mf.pkx2),
+            pkx3: s(mf.pkx3),
+            lkx: s(mf.lkx),
+            pcy1: s(mf.pcy1),
+            pdy1: s(mf.pdy1),
+            pdy2: s(mf.pdy2),
+            pey1: s(mf.pey1),
+            pey2: s(mf.pey2),
+            pky1_fnomin: s(mf.pky1 * mf.fnomin_n),
+            pky2_fnomin: s(mf.pky2 * mf.fnomin_n),
+            lky: s(mf.lky),
+            camber_thrust_per_rad: s(mf.camber_thrust_per_rad),
+            rbx1: s(mf.rbx1),
+            rbx2: s(mf.rbx2),
+            rex1: s(mf.rex1),
+            rex2: s(mf.rex2),
+            rby1: s(mf.rby1),
+            rby2: s(mf.rby2),
+            rey1: s(mf.rey1),
+            rey2: s(mf.rey2),
+            rcx1: shape(mf.rcx1),
+            rcy1: shape(mf.rcy1),
+            qcz1: shape(mf.qcz1),
+            qbz1: s(mf.qbz1),
+            qez1: s(mf.qez1),
+            qdz1_r0: s(mf.qdz1 * mf.unloaded_radius_m),
+        }
+    }
+}
+
 /// `cos(C atan(y))`, with the exact algebraic form `1/sqrt(1 + y²)` when `C = 1`.
 #[inline(always)]
-fn cos_c_atan<T: Lanes>(c: f64, y: T) -> T {
-    if c == 1.0 {
+fn cos_c_atan<T: Lanes>((c_is_one, c): (bool, T), y: T) -> T {
+    if c_is_one {
         T::splat(1.0) / (y * y + 1.0).sqrt()
     } else {
         (y.atan() * c).cos()
@@ -311,6 +440,7 @@ impl MagicFormula52 {
     /// Steady-state forces (Pacejka MF 5.2 with combined slip) of one tyre.
     pub fn steady_state(&self, input: &TyreInputs) -> TyreForces {
         let f = self.forces(
+            &Coefficients::of(self),
             input.fz_n,
             input.slip_ratio,
             input.slip_angle_rad,
@@ -326,16 +456,27 @@ impl MagicFormula52 {
         }
     }
 
-    /// The same for four tyres at once, in SIMD lanes (see [`crate::lanes`]):
-    /// two passes of two lanes, the same operations on each lane as four lanes
-    /// in one pass (baseline x86-64 has two-lane registers), with half the
-    /// values live at once, so fewer spilled to the stack.
+    /// The same for four tyres at once, in SIMD lanes (see [`crate::lanes`]).
     pub fn steady_state_wheels(&self, inputs: &[TyreInputs; 4]) -> [TyreForces; 4] {
+        self.steady_state_wheels_with(&Coefficients::of(self), inputs)
+    }
+
+    /// [`MagicFormula52::steady_state_wheels`] with the coefficients already
+    /// in lanes (what the vehicle model keeps): two passes of two lanes, the
+    /// same operations on each lane as four lanes in one pass (baseline x86-64
+    /// has two-lane registers), with half the values live at once, so fewer
+    /// spilled to the stack.
+    pub(crate) fn steady_state_wheels_with(
+        &self,
+        c: &Coefficients<f64x2>,
+        inputs: &[TyreInputs; 4],
+    ) -> [TyreForces; 4] {
         // A closure (not inlined, called twice) measured fewer instructions
         // than two inlined copies or a function of its own.
         let pair = |a: &TyreInputs, b: &TyreInputs| {
             let lane = |f: fn(&TyreInputs) -> f64| f64x2::from([f(a), f(b)]);
             let f = self.forces(
+                c,
                 lane(|i| i.fz_n),
                 lane(|i| i.slip_ratio),
                 lane(|i| i.slip_angle_rad),
@@ -365,14 +506,14 @@ impl MagicFormula52 {
 
     /// The camber/load friction potential factor μ_γ (see field docs).
     #[inline(always)]
-    fn camber_friction<T: Lanes>(&self, lean_rad: T, slip_angle_rad: T) -> T {
+    fn camber_friction<T: Lanes>(c: &Coefficients<T>, lean_rad: T, slip_angle_rad: T) -> T {
         // The lateral force points against the slip angle: lean "into the force"
         // is lean times −sign(α), smoothed so that the model has no kink at α = 0.
         let u = slip_angle_rad / SIGN_SMOOTHING_RAD;
         let into_force = -lean_rad * u / (u * u + 1.0).sqrt();
-        let d = into_force - self.optimal_lean_rad;
-        let opt2 = self.optimal_lean_rad * self.optimal_lean_rad;
-        ((T::splat(opt2) - d * d) * self.camber_friction_curvature_per_rad2 + 1.0).max_of(0.1)
+        let d = into_force - c.optimal_lean_rad;
+        ((c.optimal_lean_rad_squared - d * d) * c.camber_friction_curvature_per_rad2 + 1.0)
+            .max_of(0.1)
     }
 
     /// The Magic Formula, written once for one tyre or four (see the type's
@@ -381,6 +522,7 @@ impl MagicFormula52 {
     #[inline(always)]
     fn forces<T: Lanes>(
         &self,
+        c: &Coefficients<T>,
         fz_in: T,
         kappa: T,
         alpha: T,
@@ -388,59 +530,59 @@ impl MagicFormula52 {
         road_friction: T,
     ) -> Forces<T> {
         let loaded = fz_in.positive_finite();
-        let fz0 = self.fnomin_n;
+        let fz0 = c.fnomin_n;
         // Unloaded lanes are computed at the nominal load and then zeroed.
-        let fz = T::select(loaded, fz_in, T::splat(fz0));
+        let fz = T::select(loaded, fz_in, fz0);
         let dfz = (fz - fz0) / fz0;
         let lambda_mu =
-            road_friction.max_of(0.0) * self.lmu * self.camber_friction(lean_rad, alpha);
+            road_friction.max_of(0.0) * c.lmu * Self::camber_friction(c, lean_rad, alpha);
 
         // --- pure longitudinal slip
-        let cx = self.pcx1;
-        let mux = (dfz * self.pdx2 + self.pdx1) * lambda_mu;
+        let cx = c.pcx1;
+        let mux = (dfz * c.pdx2 + c.pdx1) * lambda_mu;
         let dx = (mux * fz).max_of(1e-6);
-        let kx = fz * (dfz * self.pkx2 + self.pkx1) * (dfz * self.pkx3).exp() * self.lkx;
-        let ex = ((dfz * self.pex2 + self.pex1 + dfz * self.pex3 * dfz)
-            * (T::splat(1.0) - kappa.signum() * self.pex4))
+        let kx = fz * (dfz * c.pkx2 + c.pkx1) * (dfz * c.pkx3).exp() * c.lkx;
+        let ex = ((dfz * c.pex2 + c.pex1 + dfz * c.pex3 * dfz)
+            * (T::splat(1.0) - kappa.signum() * c.pex4))
             .min_of(1.0);
         let bx = kx / (dx * cx);
         let bxk = bx * kappa;
         let fx0 = dx * ((bxk - ex * (bxk - bxk.atan())).atan() * cx).sin();
 
         // --- pure lateral slip, with camber thrust as an equivalent slip-angle shift
-        let cy = self.pcy1;
-        let muy = (dfz * self.pdy2 + self.pdy1) * lambda_mu;
+        let cy = c.pcy1;
+        let muy = (dfz * c.pdy2 + c.pdy1) * lambda_mu;
         let dy = (muy * fz).max_of(1e-6);
         // sin(2 atan(u)) = 2u / (1 + u²)
-        let u = fz / (self.pky2 * fz0);
-        let ky = (u * 2.0 / (u * u + 1.0)) * (self.pky1 * fz0) * self.lky;
+        let u = fz / c.pky2_fnomin;
+        let ky = (u * 2.0 / (u * u + 1.0)) * c.pky1_fnomin * c.lky;
         let by = ky / (dy * cy);
         // Ky < 0, so a lean to +y (positive thrust) needs a negative shift.
-        let shy = fz * self.camber_thrust_per_rad * lean_rad / ky;
+        let shy = fz * c.camber_thrust_per_rad * lean_rad / ky;
         let ay_ = alpha + shy;
-        let ey = (dfz * self.pey2 + self.pey1).min_of(1.0);
+        let ey = (dfz * c.pey2 + c.pey1).min_of(1.0);
         let bya = by * ay_;
         let fy0 = dy * ((bya - ey * (bya - bya.atan())).atan() * cy).sin();
 
         // --- combined slip weighting (cos(atan(x)) = 1/sqrt(1+x²))
-        let rbx2_kappa = kappa * self.rbx2;
-        let bxa = T::splat(self.rbx1) / (rbx2_kappa * rbx2_kappa + 1.0).sqrt();
-        let exa = (dfz * self.rex2 + self.rex1).min_of(1.0);
+        let rbx2_kappa = kappa * c.rbx2;
+        let bxa = c.rbx1 / (rbx2_kappa * rbx2_kappa + 1.0).sqrt();
+        let exa = (dfz * c.rex2 + c.rex1).min_of(1.0);
         let bxa_a = bxa * alpha;
-        let gxa = cos_c_atan(self.rcx1, bxa_a - exa * (bxa_a - bxa_a.atan()));
-        let rby2_alpha = alpha * self.rby2;
-        let byk = T::splat(self.rby1) / (rby2_alpha * rby2_alpha + 1.0).sqrt();
-        let eyk = (dfz * self.rey2 + self.rey1).min_of(1.0);
+        let gxa = cos_c_atan(c.rcx1, bxa_a - exa * (bxa_a - bxa_a.atan()));
+        let rby2_alpha = alpha * c.rby2;
+        let byk = c.rby1 / (rby2_alpha * rby2_alpha + 1.0).sqrt();
+        let eyk = (dfz * c.rey2 + c.rey1).min_of(1.0);
         let byk_k = byk * kappa;
-        let gyk = cos_c_atan(self.rcy1, byk_k - eyk * (byk_k - byk_k.atan()));
+        let gyk = cos_c_atan(c.rcy1, byk_k - eyk * (byk_k - byk_k.atan()));
 
         let fx = gxa * fx0;
         let fy = gyk * fy0;
 
         // --- aligning moment from the pneumatic trail: Mz = −t(α) Fy
-        let dt = fz / fz0 * (self.qdz1 * self.unloaded_radius_m);
-        let bta = alpha * self.qbz1;
-        let trail = dt * cos_c_atan(self.qcz1, bta - (bta - bta.atan()) * self.qez1) * alpha.cos();
+        let dt = fz / fz0 * c.qdz1_r0;
+        let bta = alpha * c.qbz1;
+        let trail = dt * cos_c_atan(c.qcz1, bta - (bta - bta.atan()) * c.qez1) * alpha.cos();
         let zero = T::splat(0.0);
         Forces {
             fx_n: T::select(loaded, fx, zero),

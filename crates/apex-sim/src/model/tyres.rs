@@ -15,7 +15,7 @@ use super::body::{wheel_rotation, BodyAngles, YawFrameForces};
 use super::{ix, Body, StateVector};
 use crate::lanes;
 use crate::params::VehicleParams;
-use crate::tyre::{TyreForces, TyreInputs, TyreModel, TyreParams};
+use crate::tyre::{TyreForces, TyreInputs, TyreModel, TyreParams, WheelCoefficients};
 
 /// States the tyres own: the lagged longitudinal and lateral forces.
 pub const STATES: std::ops::Range<usize> = ix::FX..ix::FY + 4;
@@ -45,6 +45,8 @@ pub struct Tyres {
     pub static_lean_rad: [f64; 4],
     /// Share of the body's roll that reaches each wheel's inclination [-].
     pub roll_camber: [f64; 4],
+    /// The tyre model's coefficients in SIMD lanes (from `model`, made once).
+    coefficients: WheelCoefficients,
 }
 
 impl Tyres {
@@ -65,6 +67,7 @@ impl Tyres {
             static_deflection_m: static_wheel_load_n.map(|f| f / k),
             static_lean_rad: [cf, -cf, cr, -cr],
             roll_camber: super::suspension::per_corner(s.roll_camber_front, s.roll_camber_rear),
+            coefficients: model.wheel_coefficients(),
             model,
         }
     }
@@ -158,7 +161,9 @@ impl Tyres {
             slip_angle_rad: alpha,
             contact_speed_ms,
             rolling_speed_ms,
-            steady: self.model.steady_state_wheels(&inputs),
+            steady: self
+                .model
+                .steady_state_wheels_with(&self.coefficients, &inputs),
         }
     }
 
