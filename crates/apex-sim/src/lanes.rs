@@ -351,8 +351,12 @@ pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
 /// `(sin, cos)` of four angles at once.
 #[inline]
 pub(crate) fn sin_cos4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
-    let (s, c) = sin_cos_x4(f64x4::from(x));
-    (s.to_array(), c.to_array())
+    // Two passes of two lanes: the same lanes' operations, fewer values live.
+    let (s01, c01) = sin_cos_x2(f64x2::from([x[0], x[1]]));
+    let (s23, c23) = sin_cos_x2(f64x2::from([x[2], x[3]]));
+    let ([s0, s1], [s2, s3]) = (s01.to_array(), s23.to_array());
+    let ([c0, c1], [c2, c3]) = (c01.to_array(), c23.to_array());
+    ([s0, s1, s2, s3], [c0, c1, c2, c3])
 }
 
 #[cfg(test)]
