@@ -351,15 +351,25 @@ impl Driver for LineFollower<'_> {
         self.throttle *= 1.0 - lift;
         // The tail stepping out under trail braking (body slip towards the inside of
         // the corner): ease the brake, as a driver does to let the rear grip again.
-        let body_slip_deg = obs
-            .lateral_speed_ms
-            .atan2(obs.speed_ms.max(1.0))
-            .to_degrees();
-        let oversteer = -lp.curvature_per_m.signum() * body_slip_deg;
-        let release = ((oversteer - sp.oversteer_slip_start_deg)
-            / (sp.oversteer_slip_full_release_deg - sp.oversteer_slip_start_deg).max(1e-3))
-        .clamp(0.0, 1.0);
-        self.brake *= 1.0 - release;
+        // |atan2(v, u)| ≤ |v| / u (u > 0): a lateral speed that bounds the body
+        // slip below the start of the release, with a margin far above the
+        // rounding, leaves the brake as it is (a release of 0 or −0), without
+        // the atan2.
+        let slip_bound_deg =
+            obs.lateral_speed_ms.abs() / obs.speed_ms.max(1.0) * (180.0 / std::f64::consts::PI);
+        let certainly_below = slip_bound_deg * (1.0 + 1e-9) < sp.oversteer_slip_start_deg
+            && !lp.curvature_per_m.is_nan();
+        if !certainly_below {
+            let body_slip_deg = obs
+                .lateral_speed_ms
+                .atan2(obs.speed_ms.max(1.0))
+                .to_degrees();
+            let oversteer = -lp.curvature_per_m.signum() * body_slip_deg;
+            let release = ((oversteer - sp.oversteer_slip_start_deg)
+                / (sp.oversteer_slip_full_release_deg - sp.oversteer_slip_start_deg).max(1e-3))
+            .clamp(0.0, 1.0);
+            self.brake *= 1.0 - release;
+        }
 
         // ---- gears
         let g = &self.file.gears;

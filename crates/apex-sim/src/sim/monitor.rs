@@ -154,7 +154,6 @@ impl<'a> TrackMonitor<'a> {
         let track = self.track;
         let pos = track.project(s[ix::X], s[ix::Y], &mut self.hint);
         let heading_err = wrap_angle(s[ix::YAW] - pos.heading_rad);
-        let (she, che) = heading_err.sin_cos();
         let mut worst_edge = f64::NEG_INFINITY;
         let beyond_edge = |s_m: f64, n_m: f64| {
             let (width_left, width_right) = track.widths_at(s_m);
@@ -173,6 +172,7 @@ impl<'a> TrackMonitor<'a> {
                 worst_edge = worst_edge.max(beyond_edge(p.s_m, p.n_m));
             }
         } else {
+            let (she, che) = heading_err.sin_cos();
             for i in 0..4 {
                 let n_i = pos.n_m + x[i] * she + y[i] * che;
                 worst_edge = worst_edge.max(beyond_edge(pos.s_m, n_i));
@@ -242,8 +242,16 @@ pub(super) fn a_wheel_is_locked(vehicle: &Vehicle, s: &StateVector, speed_ms: f6
 /// The spin violation (c5), if the car has spun: too much body slip or
 /// heading error at speed.
 pub(super) fn spin(s: &StateVector, place: &Place, t: f64) -> Option<Violation> {
-    let beta = s[ix::V].atan2(s[ix::U].max(1e-3));
     let heading_err = place.heading_error_rad;
+    // A lateral speed at most a quarter of the forward one is a body slip of at
+    // most atan(1/4) ≈ 14°, far below the threshold whatever the rounding: the
+    // answer without the atan2 (NaN takes the full test).
+    const _: () = assert!(SPIN_BODY_SLIP_DEG > 15.0);
+    let heading_spins = heading_err.abs().to_degrees() > SPIN_HEADING_ERROR_DEG;
+    if s[ix::V].abs() <= 0.25 * s[ix::U].max(1e-3) && !heading_spins {
+        return None;
+    }
+    let beta = s[ix::V].atan2(s[ix::U].max(1e-3));
     if place.speed_ms > SPIN_CHECK_MIN_SPEED_MS
         && (beta.abs().to_degrees() > SPIN_BODY_SLIP_DEG
             || heading_err.abs().to_degrees() > SPIN_HEADING_ERROR_DEG)
