@@ -300,7 +300,14 @@ impl<'a> LineFollower<'a> {
 
 #[inline]
 fn wrap(a: f64) -> f64 {
-    let x = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    let y = a + std::f64::consts::PI;
+    // rem_euclid(y, 2π) is y itself for 0 ≤ y < 2π: no call to fmod then.
+    let r = if (0.0..std::f64::consts::TAU).contains(&y) {
+        y
+    } else {
+        y.rem_euclid(std::f64::consts::TAU)
+    };
+    let x = r - std::f64::consts::PI;
     if x <= -std::f64::consts::PI {
         x + std::f64::consts::TAU
     } else {

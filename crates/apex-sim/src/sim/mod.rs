@@ -352,7 +352,8 @@ pub fn simulate_from(
         t = step as f64 * dt;
         lock_reversed_wheels(&mut s, &mut held, &old_omega, d1.handbrake);
 
-        if s.iter().any(|v| !v.is_finite()) {
+        // every state checked without an early exit: vectorised, the same answer
+        if !s.iter().fold(true, |finite, v| finite & v.is_finite()) {
             stop_reason = Some(Violation {
                 kind: ViolationKind::Diverged,
                 detail: format!("state became non-finite at t = {t:.3} s"),

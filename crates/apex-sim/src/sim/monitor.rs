@@ -306,7 +306,8 @@ pub(super) fn unphysical(s: &StateVector) -> Option<String> {
 #[inline]
 pub(super) fn wrap_angle(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
-    let mut x = a % two_pi;
+    // fmod(a, 2π) is a itself when |a| < 2π: no call to fmod then.
+    let mut x = if a.abs() < two_pi { a } else { a % two_pi };
     if x > std::f64::consts::PI {
         x -= two_pi;
     } else if x < -std::f64::consts::PI {
