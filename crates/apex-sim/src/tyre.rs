@@ -83,6 +83,16 @@ pub enum TyreParams {
     MagicFormula52(MagicFormula52),
 }
 
+/// The four wheels' [`TyreInputs`] by quantity.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WheelInputs {
+    pub fz_n: [f64; 4],
+    pub slip_ratio: [f64; 4],
+    pub slip_angle_rad: [f64; 4],
+    pub lean_rad: [f64; 4],
+    pub road_friction: [f64; 4],
+}
+
 /// A tyre model's coefficients in SIMD lanes, made once for a vehicle.
 #[derive(Debug, Clone)]
 pub(crate) enum WheelCoefficients {
@@ -105,7 +115,7 @@ impl TyreParams {
     pub(crate) fn steady_state_wheels_with(
         &self,
         coefficients: &WheelCoefficients,
-        inputs: &[TyreInputs; 4],
+        inputs: &WheelInputs,
     ) -> [TyreForces; 4] {
         match (self, coefficients) {
             (TyreParams::MagicFormula52(mf), WheelCoefficients::MagicFormula52(c)) => {
@@ -458,30 +468,38 @@ impl MagicFormula52 {
 
     /// The same for four tyres at once, in SIMD lanes (see [`crate::lanes`]).
     pub fn steady_state_wheels(&self, inputs: &[TyreInputs; 4]) -> [TyreForces; 4] {
-        self.steady_state_wheels_with(&Coefficients::of(self), inputs)
+        let by = |f: fn(&TyreInputs) -> f64| inputs.each_ref().map(f);
+        let wheels = WheelInputs {
+            fz_n: by(|i| i.fz_n),
+            slip_ratio: by(|i| i.slip_ratio),
+            slip_angle_rad: by(|i| i.slip_angle_rad),
+            lean_rad: by(|i| i.lean_rad),
+            road_friction: by(|i| i.road_friction),
+        };
+        self.steady_state_wheels_with(&Coefficients::of(self), &wheels)
     }
 
     /// [`MagicFormula52::steady_state_wheels`] with the coefficients already
-    /// in lanes (what the vehicle model keeps): two passes of two lanes, the
-    /// same operations on each lane as four lanes in one pass (baseline x86-64
-    /// has two-lane registers), with half the values live at once, so fewer
-    /// spilled to the stack.
+    /// in lanes (what the vehicle model keeps) and the inputs by quantity:
+    /// two passes of two lanes, the same operations on each lane as four lanes
+    /// in one pass (baseline x86-64 has two-lane registers), with half the
+    /// values live at once, so fewer spilled to the stack.
     pub(crate) fn steady_state_wheels_with(
         &self,
         c: &Coefficients<f64x2>,
-        inputs: &[TyreInputs; 4],
+        inputs: &WheelInputs,
     ) -> [TyreForces; 4] {
         // A closure (not inlined, called twice) measured fewer instructions
         // than two inlined copies or a function of its own.
-        let pair = |a: &TyreInputs, b: &TyreInputs| {
-            let lane = |f: fn(&TyreInputs) -> f64| f64x2::from([f(a), f(b)]);
+        let pair = |j: usize| {
+            let lane = |v: &[f64; 4]| f64x2::from([v[j], v[j + 1]]);
             let f = self.forces(
                 c,
-                lane(|i| i.fz_n),
-                lane(|i| i.slip_ratio),
-                lane(|i| i.slip_angle_rad),
-                lane(|i| i.lean_rad),
-                lane(|i| i.road_friction),
+                lane(&inputs.fz_n),
+                lane(&inputs.slip_ratio),
+                lane(&inputs.slip_angle_rad),
+                lane(&inputs.lean_rad),
+                lane(&inputs.road_friction),
             );
             let (fx, fy, mz, trail, k) = (
                 f.fx_n.to_array(),
@@ -499,8 +517,8 @@ impl MagicFormula52 {
             };
             [wheel(0), wheel(1)]
         };
-        let [fl, fr] = pair(&inputs[0], &inputs[1]);
-        let [rl, rr] = pair(&inputs[2], &inputs[3]);
+        let [fl, fr] = pair(0);
+        let [rl, rr] = pair(2);
         [fl, fr, rl, rr]
     }
 

@@ -15,7 +15,7 @@ use super::body::{wheel_rotation, BodyAngles, YawFrameForces};
 use super::{ix, Body, StateVector};
 use crate::lanes;
 use crate::params::VehicleParams;
-use crate::tyre::{TyreForces, TyreInputs, TyreModel, TyreParams, WheelCoefficients};
+use crate::tyre::{TyreForces, TyreModel, TyreParams, WheelCoefficients, WheelInputs};
 
 /// States the tyres own: the lagged longitudinal and lateral forces.
 pub const STATES: std::ops::Range<usize> = ix::FX..ix::FY + 4;
@@ -148,13 +148,15 @@ impl Tyres {
         }
         alpha = lanes::atan4(alpha);
         let (sin_roll, _) = angles.roll;
-        let inputs: [TyreInputs; 4] = std::array::from_fn(|i| TyreInputs {
-            fz_n: fz[i],
-            slip_ratio: kappa[i],
-            slip_angle_rad: alpha[i],
-            lean_rad: self.static_lean_rad[i] - self.roll_camber[i] * sin_roll,
-            road_friction,
-        });
+        let inputs = WheelInputs {
+            fz_n: fz,
+            slip_ratio: kappa,
+            slip_angle_rad: alpha,
+            lean_rad: std::array::from_fn(|i| {
+                self.static_lean_rad[i] - self.roll_camber[i] * sin_roll
+            }),
+            road_friction: [road_friction; 4],
+        };
         Contact {
             load_n: fz,
             slip_ratio: kappa,
