@@ -83,6 +83,16 @@ pub enum TyreParams {
     MagicFormula52(MagicFormula52),
 }
 
+/// The four wheels' [`TyreForces`] by quantity.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WheelForces {
+    pub fx_n: [f64; 4],
+    pub fy_n: [f64; 4],
+    pub mz_nm: [f64; 4],
+    pub pneumatic_trail_m: [f64; 4],
+    pub slip_stiffness_over_peak: [f64; 4],
+}
+
 /// The four wheels' [`TyreInputs`] by quantity.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct WheelInputs {
@@ -116,7 +126,7 @@ impl TyreParams {
         &self,
         coefficients: &WheelCoefficients,
         inputs: &WheelInputs,
-    ) -> [TyreForces; 4] {
+    ) -> WheelForces {
         match (self, coefficients) {
             (TyreParams::MagicFormula52(mf), WheelCoefficients::MagicFormula52(c)) => {
                 mf.steady_state_wheels_with(c, inputs)
@@ -476,7 +486,14 @@ impl MagicFormula52 {
             lean_rad: by(|i| i.lean_rad),
             road_friction: by(|i| i.road_friction),
         };
-        self.steady_state_wheels_with(&Coefficients::of(self), &wheels)
+        let f = self.steady_state_wheels_with(&Coefficients::of(self), &wheels);
+        std::array::from_fn(|i| TyreForces {
+            fx_n: f.fx_n[i],
+            fy_n: f.fy_n[i],
+            mz_nm: f.mz_nm[i],
+            pneumatic_trail_m: f.pneumatic_trail_m[i],
+            slip_stiffness_over_peak: f.slip_stiffness_over_peak[i],
+        })
     }
 
     /// [`MagicFormula52::steady_state_wheels`] with the coefficients already
@@ -488,38 +505,35 @@ impl MagicFormula52 {
         &self,
         c: &Coefficients<f64x2>,
         inputs: &WheelInputs,
-    ) -> [TyreForces; 4] {
+    ) -> WheelForces {
         // A closure (not inlined, called twice) measured fewer instructions
         // than two inlined copies or a function of its own.
         let pair = |j: usize| {
             let lane = |v: &[f64; 4]| f64x2::from([v[j], v[j + 1]]);
-            let f = self.forces(
+            self.forces(
                 c,
                 lane(&inputs.fz_n),
                 lane(&inputs.slip_ratio),
                 lane(&inputs.slip_angle_rad),
                 lane(&inputs.lean_rad),
                 lane(&inputs.road_friction),
-            );
-            let (fx, fy, mz, trail, k) = (
-                f.fx_n.to_array(),
-                f.fy_n.to_array(),
-                f.mz_nm.to_array(),
-                f.pneumatic_trail_m.to_array(),
-                f.slip_stiffness_over_peak.to_array(),
-            );
-            let wheel = |i: usize| TyreForces {
-                fx_n: fx[i],
-                fy_n: fy[i],
-                mz_nm: mz[i],
-                pneumatic_trail_m: trail[i],
-                slip_stiffness_over_peak: k[i],
-            };
-            [wheel(0), wheel(1)]
+            )
         };
-        let [fl, fr] = pair(0);
-        let [rl, rr] = pair(2);
-        [fl, fr, rl, rr]
+        let (front, rear) = (pair(0), pair(2));
+        let join = |a: f64x2, b: f64x2| {
+            let ([a0, a1], [b0, b1]) = (a.to_array(), b.to_array());
+            [a0, a1, b0, b1]
+        };
+        WheelForces {
+            fx_n: join(front.fx_n, rear.fx_n),
+            fy_n: join(front.fy_n, rear.fy_n),
+            mz_nm: join(front.mz_nm, rear.mz_nm),
+            pneumatic_trail_m: join(front.pneumatic_trail_m, rear.pneumatic_trail_m),
+            slip_stiffness_over_peak: join(
+                front.slip_stiffness_over_peak,
+                rear.slip_stiffness_over_peak,
+            ),
+        }
     }
 
     /// The camber/load friction potential factor μ_γ (see field docs).

@@ -15,7 +15,7 @@ use super::body::{wheel_rotation, BodyAngles, YawFrameForces};
 use super::{ix, Body, StateVector};
 use crate::lanes;
 use crate::params::VehicleParams;
-use crate::tyre::{TyreForces, TyreModel, TyreParams, WheelCoefficients, WheelInputs};
+use crate::tyre::{TyreModel, TyreParams, WheelCoefficients, WheelForces, WheelInputs};
 
 /// States the tyres own: the lagged longitudinal and lateral forces.
 pub const STATES: std::ops::Range<usize> = ix::FX..ix::FY + 4;
@@ -184,19 +184,19 @@ impl Tyres {
         };
         let mut aligning_moment_nm = [0.0; 4];
         for i in 0..4 {
-            let ss = &contact.steady[i];
+            let ss = &contact.steady;
             let (vxw, rolling_i) = (contact.contact_speed_ms[i], contact.rolling_speed_ms[i]);
             let rolling = vxw.abs().max(rolling_i.abs());
-            let slipping_x = (rolling_i - vxw).abs() * ss.slip_stiffness_over_peak;
+            let slipping_x = (rolling_i - vxw).abs() * ss.slip_stiffness_over_peak[i];
             let rate_x = rolling.max(slipping_x) + RELAXATION_SPEED_FLOOR_MS;
             let rate_y = rolling + RELAXATION_SPEED_FLOOR_MS;
             let fx = s[ix::FX + i];
             let fy = s[ix::FY + i];
             let lambda_x = (rate_x / self.relaxation_length_x_m).min(MAX_RELAXATION_RATE_PER_S);
             let lambda_y = (rate_y / self.relaxation_length_y_m).min(MAX_RELAXATION_RATE_PER_S);
-            rates.fx[i] = lambda_x * (ss.fx_n - fx);
-            rates.fy[i] = lambda_y * (ss.fy_n - fy);
-            aligning_moment_nm[i] = -ss.pneumatic_trail_m * fy;
+            rates.fx[i] = lambda_x * (ss.fx_n[i] - fx);
+            rates.fy[i] = lambda_y * (ss.fy_n[i] - fy);
+            aligning_moment_nm[i] = -ss.pneumatic_trail_m[i] * fy;
         }
         (rates, aligning_moment_nm)
     }
@@ -212,7 +212,8 @@ pub struct Contact {
     pub contact_speed_ms: [f64; 4],
     /// Wheel spin × rolling radius [m/s].
     pub rolling_speed_ms: [f64; 4],
-    pub steady: [TyreForces; 4],
+    /// The tyre model's steady-state forces.
+    pub steady: WheelForces,
 }
 
 /// Rates of the lagged forces [N/s].
