@@ -349,7 +349,7 @@ pub(crate) fn atan4(x: [f64; 4]) -> [f64; 4] {
 }
 
 /// `(sin, cos)` of four angles at once.
-#[inline]
+#[inline(always)]
 pub(crate) fn sin_cos4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
     // Two passes of two lanes: the same lanes' operations, fewer values live.
     let (s01, c01) = sin_cos_x2(f64x2::from([x[0], x[1]]));
