@@ -1,16 +1,21 @@
-//! One number or the four wheels' numbers at once.
+//! One number or the wheels' numbers at once.
 //!
 //! The tyre model is written once, over [`Lanes`], and compiled twice: for one
 //! `f64` (a single tyre, with the standard library's functions) and for
-//! `wide::f64x4` (the four wheels of a car in one pass, with SIMD polynomial
-//! `atan`, `sin`, `cos` and `exp`). The model calls the four-wheel form: the
-//! Magic Formula's eleven transcendental functions per tyre were most of a
-//! step's work (`docs/lap.md`, "Speed").
+//! `wide::f64x2` (two wheels in one pass, with SIMD polynomial `atan`, `sin`,
+//! `cos` and `exp`). The model calls the four-wheel form, two passes of two
+//! lanes: the Magic Formula's eleven transcendental functions per tyre were
+//! most of a step's work (`docs/lap.md`, "Speed"). Baseline x86-64 has
+//! two-lane registers, so `f64x4` is two `f64x2` side by side: the same
+//! operations on each lane, with twice the values live at once.
 //!
-//! The four-lane functions are pure Rust compiled for the target's baseline
+//! The SIMD functions are pure Rust compiled for the target's baseline
 //! instruction set: unlike the C library's, which pick a code path by the
 //! CPU's features, they give the same bits on every x86-64 machine. They
-//! differ from the one-lane functions by about an ulp (the test below).
+//! differ from the one-lane functions by about an ulp (the test below). They
+//! are `wide`'s algorithms bit for bit (tests below, over random bit
+//! patterns), with the steps that `wide` does in 64-bit integers (scalar code
+//! without SSE4.1) done in floating point or with 32-bit shifts.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -101,8 +106,7 @@ impl Lanes for f64 {
     }
 }
 
-/// The SIMD lanes (`wide`'s types share these methods' names: `f64x2` would
-/// be one more line; it measured no faster than `f64x4` here).
+/// The SIMD lanes (`wide`'s types share these methods' names).
 macro_rules! simd_lanes {
     ($t:ty, $sin_cos:ident, $atan:ident, $exp:ident) => {
         impl Lanes for $t {
