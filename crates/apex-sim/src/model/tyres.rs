@@ -15,7 +15,7 @@ use super::body::{wheel_rotation, BodyAngles, YawFrameForces};
 use super::{ix, Body, StateVector};
 use crate::lanes;
 use crate::params::VehicleParams;
-use crate::tyre::{TyreForces, TyreInputs, TyreModel, TyreParams};
+use crate::tyre::{TyreModel, TyreParams, WheelCoefficients, WheelForces, WheelInputs};
 
 /// States the tyres own: the lagged longitudinal and lateral forces.
 pub const STATES: std::ops::Range<usize> = ix::FX..ix::FY + 4;
@@ -45,6 +45,8 @@ pub struct Tyres {
     pub static_lean_rad: [f64; 4],
     /// Share of the body's roll that reaches each wheel's inclination [-].
     pub roll_camber: [f64; 4],
+    /// The tyre model's coefficients in SIMD lanes (from `model`, made once).
+    coefficients: WheelCoefficients,
 }
 
 impl Tyres {
@@ -65,6 +67,7 @@ impl Tyres {
             static_deflection_m: static_wheel_load_n.map(|f| f / k),
             static_lean_rad: [cf, -cf, cr, -cr],
             roll_camber: super::suspension::per_corner(s.roll_camber_front, s.roll_camber_rear),
+            coefficients: model.wheel_coefficients(),
             model,
         }
     }
@@ -145,20 +148,24 @@ impl Tyres {
         }
         alpha = lanes::atan4(alpha);
         let (sin_roll, _) = angles.roll;
-        let inputs: [TyreInputs; 4] = std::array::from_fn(|i| TyreInputs {
-            fz_n: fz[i],
-            slip_ratio: kappa[i],
-            slip_angle_rad: alpha[i],
-            lean_rad: self.static_lean_rad[i] - self.roll_camber[i] * sin_roll,
-            road_friction,
-        });
+        let inputs = WheelInputs {
+            fz_n: fz,
+            slip_ratio: kappa,
+            slip_angle_rad: alpha,
+            lean_rad: std::array::from_fn(|i| {
+                self.static_lean_rad[i] - self.roll_camber[i] * sin_roll
+            }),
+            road_friction: [road_friction; 4],
+        };
         Contact {
             load_n: fz,
             slip_ratio: kappa,
             slip_angle_rad: alpha,
             contact_speed_ms,
             rolling_speed_ms,
-            steady: self.model.steady_state_wheels(&inputs),
+            steady: self
+                .model
+                .steady_state_wheels_with(&self.coefficients, &inputs),
         }
     }
 
@@ -177,19 +184,19 @@ impl Tyres {
         };
         let mut aligning_moment_nm = [0.0; 4];
         for i in 0..4 {
-            let ss = &contact.steady[i];
+            let ss = &contact.steady;
             let (vxw, rolling_i) = (contact.contact_speed_ms[i], contact.rolling_speed_ms[i]);
             let rolling = vxw.abs().max(rolling_i.abs());
-            let slipping_x = (rolling_i - vxw).abs() * ss.slip_stiffness_over_peak;
+            let slipping_x = (rolling_i - vxw).abs() * ss.slip_stiffness_over_peak[i];
             let rate_x = rolling.max(slipping_x) + RELAXATION_SPEED_FLOOR_MS;
             let rate_y = rolling + RELAXATION_SPEED_FLOOR_MS;
             let fx = s[ix::FX + i];
             let fy = s[ix::FY + i];
             let lambda_x = (rate_x / self.relaxation_length_x_m).min(MAX_RELAXATION_RATE_PER_S);
             let lambda_y = (rate_y / self.relaxation_length_y_m).min(MAX_RELAXATION_RATE_PER_S);
-            rates.fx[i] = lambda_x * (ss.fx_n - fx);
-            rates.fy[i] = lambda_y * (ss.fy_n - fy);
-            aligning_moment_nm[i] = -ss.pneumatic_trail_m * fy;
+            rates.fx[i] = lambda_x * (ss.fx_n[i] - fx);
+            rates.fy[i] = lambda_y * (ss.fy_n[i] - fy);
+            aligning_moment_nm[i] = -ss.pneumatic_trail_m[i] * fy;
         }
         (rates, aligning_moment_nm)
     }
@@ -205,7 +212,8 @@ pub struct Contact {
     pub contact_speed_ms: [f64; 4],
     /// Wheel spin × rolling radius [m/s].
     pub rolling_speed_ms: [f64; 4],
-    pub steady: [TyreForces; 4],
+    /// The tyre model's steady-state forces.
+    pub steady: WheelForces,
 }
 
 /// Rates of the lagged forces [N/s].
