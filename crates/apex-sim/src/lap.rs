@@ -20,7 +20,7 @@ use crate::envelope::Envelope;
 use crate::line::LineProfile;
 use crate::model::Vehicle;
 use crate::qss::{self, Ends, EnvelopeUse, QssPoint, QssProfile};
-use crate::sim::{simulate, simulate_from, SimConfig, SimResult, Start, TYRE_HALF_WIDTH_M};
+use crate::sim::{simulate, simulate_from, SimConfig, SimResult, Start};
 use crate::track::Track;
 use crate::{ParamError, SimError};
 
@@ -46,7 +46,7 @@ pub struct LapPlan {
 /// track plus the tread's half width [m].
 pub fn car_half_width_m(vehicle: &Vehicle) -> f64 {
     let g = &vehicle.params.geometry;
-    0.5 * g.track_front_m.max(g.track_rear_m) + TYRE_HALF_WIDTH_M
+    0.5 * g.track_front_m.max(g.track_rear_m) + g.tyre_half_width_m
 }
 
 impl LapPlan {

@@ -6,9 +6,12 @@
 //! shape and check that the values make physical sense ([`VehicleParams::validate`]).
 //! They hold no defaults of their own, so a data file must be complete — except
 //! for the fields added after the first vehicle files were written (the
-//! controllers' and the model's finer constants, marked "Absent: …" below),
-//! which take the shipped car's value when a file leaves them out, so that
-//! older car files still load and drive as before.
+//! controllers' and the model's finer constants, the `[tyre_contact]` and
+//! `[stop_rules]` sections, marked "Absent: …" below), which take the shipped
+//! car's value when a file leaves them out, so that older car files still load
+//! and drive as before. The stop rules are not the car's but the run's; they
+//! live here because the vehicle file is the one data file every run reads
+//! (as it holds the controllers' sample period), next to the car it judges.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,6 +32,14 @@ pub struct VehicleParams {
     pub brakes: BrakeParams,
     pub aero: AeroParams,
     pub tyre: TyreParams,
+    /// How the model feeds the tyre model, whichever it is: the low-speed
+    /// floors of slip and relaxation. Absent: the shipped values.
+    #[serde(default)]
+    pub tyre_contact: TyreContactParams,
+    /// The rules that stop a run and size its violations. Absent: the
+    /// shipped values (every field below).
+    #[serde(default)]
+    pub stop_rules: StopRuleParams,
 }
 
 /// Masses and inertias.
@@ -74,6 +85,10 @@ pub struct GeometryParams {
     pub pitch_centre_m: f64,
     /// Overall width of the body, for the track-limit check [m].
     pub body_width_m: f64,
+    /// Half width of a tyre's tread: the track-limit check places each
+    /// tyre's outer edge this far outside its centre [m]. Absent: 0.1 m.
+    #[serde(default = "defaults::tyre_half_width_m")]
+    pub tyre_half_width_m: f64,
 }
 
 /// Springs, dampers, anti-roll bars, bump stops and camber behaviour.
@@ -234,6 +249,117 @@ pub struct AeroParams {
     pub rolling_resistance_fade_rad_per_s: f64,
 }
 
+/// The model's handling of the contact patch at low speed and of the tyre
+/// force lag (`model::tyres`), the same for any tyre model. Judgements; a file
+/// may leave out any of them (or the whole `[tyre_contact]` section).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TyreContactParams {
+    /// Slip ratio and slip angle are measured against at least this speed,
+    /// `κ = (ω R_e − v_x)/max(|v_x|, floor)`, so that they stay finite at
+    /// standstill (far below the manoeuvres' speeds) [m/s], [0.1, 5].
+    /// Absent: 1 m/s.
+    #[serde(default = "defaults::slip_speed_floor_ms")]
+    pub slip_speed_floor_ms: f64,
+    /// Extra speed in the relaxation rate `λ = (v_r + floor)/σ`, so that the
+    /// forces still build at standstill [m/s], [0.01, 5]. Absent: 0.3 m/s.
+    #[serde(default = "defaults::relaxation_speed_floor_ms")]
+    pub relaxation_speed_floor_ms: f64,
+    /// Upper bound of the tyre-force lag rate [1/s], [10, 250]: 200/s is a
+    /// 5-ms lag, below the model's 20-Hz validity band and inside RK4's
+    /// stability region up to the largest step (λ·dt ≤ 2.78 at 10 ms).
+    /// Absent: 200/s.
+    #[serde(default = "defaults::max_relaxation_rate_per_s")]
+    pub max_relaxation_rate_per_s: f64,
+}
+
+impl Default for TyreContactParams {
+    fn default() -> Self {
+        TyreContactParams {
+            slip_speed_floor_ms: defaults::slip_speed_floor_ms(),
+            relaxation_speed_floor_ms: defaults::relaxation_speed_floor_ms(),
+            max_relaxation_rate_per_s: defaults::max_relaxation_rate_per_s(),
+        }
+    }
+}
+
+/// The stop rules and monitor thresholds of a run: definitions of the paper's
+/// constraints (c3 locked wheels, c5 spin) and of "the run has failed", not
+/// physics. Every field is a judgement; a file may leave out any of them (or
+/// the whole `[stop_rules]` section) and get the value given.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StopRuleParams {
+    /// A run has spun (c5) when the body slip at the CG exceeds this [deg],
+    /// [15, 90]. (At least 15°: the spin check skips its `atan2` while the
+    /// lateral speed is at most a quarter of the forward one, a body slip of at
+    /// most atan(1/4) ≈ 14°.) Absent: 20°.
+    #[serde(default = "defaults::spin_body_slip_deg")]
+    pub spin_body_slip_deg: f64,
+    /// ... or when the heading's error against the track's direction exceeds
+    /// this [deg], [10, 180]. Absent: 60°.
+    #[serde(default = "defaults::spin_heading_error_deg")]
+    pub spin_heading_error_deg: f64,
+    /// The spin check applies above this speed (body slip is undefined near
+    /// rest) [m/s], [0, 30]. Absent: 3 m/s.
+    #[serde(default = "defaults::spin_check_min_speed_ms")]
+    pub spin_check_min_speed_ms: f64,
+    /// A spin's violation is its excess over the thresholds plus this, so that
+    /// a spin just at a threshold still counts [deg], [0, 10]. Absent: 1°.
+    #[serde(default = "defaults::spin_min_amount_deg")]
+    pub spin_min_amount_deg: f64,
+    /// On a track, a car moving backwards faster than this has spun [m/s],
+    /// [0, 10]. Absent: 0.5 m/s.
+    #[serde(default = "defaults::rolling_back_speed_ms")]
+    pub rolling_back_speed_ms: f64,
+    /// A run stops early when a tyre is this far beyond the road edge: the car
+    /// is in the wall [m], [0, 20]. Absent: 2 m.
+    #[serde(default = "defaults::off_track_abort_m")]
+    pub off_track_abort_m: f64,
+    /// A wheel counts as locked (c3) only above this ground speed [m/s],
+    /// [0, 30]. Absent: 5 m/s.
+    #[serde(default = "defaults::lock_check_min_speed_ms")]
+    pub lock_check_min_speed_ms: f64,
+    /// ... when its rim turns slower than this share of the ground speed [-],
+    /// [0, 0.5]. Absent: 0.05.
+    #[serde(default = "defaults::locked_rim_speed_share")]
+    pub locked_rim_speed_share: f64,
+    /// The size of an unfinished run's violation is its shortfall as a share
+    /// of A→C plus this, so that one that stops just short of C still counts
+    /// as infeasible in the constraint handling [-], [0, 1]. Absent: 0.01.
+    #[serde(default = "defaults::unfinished_min_amount")]
+    pub unfinished_min_amount: f64,
+    /// The integration has diverged when a wheel moves this far from its rest
+    /// position (no car on a flat road does) [m], [0.05, 1]. Absent: 0.25 m.
+    #[serde(default = "defaults::diverged_bounce_m")]
+    pub diverged_bounce_m: f64,
+    /// ... or the body heaves this far [m], [0.05, 2]. Absent: 0.5 m.
+    #[serde(default = "defaults::diverged_heave_m")]
+    pub diverged_heave_m: f64,
+    /// ... or the body rolls or pitches this far [rad], [0.1, 1.5]. Absent: 0.6 rad.
+    #[serde(default = "defaults::diverged_body_angle_rad")]
+    pub diverged_body_angle_rad: f64,
+}
+
+impl Default for StopRuleParams {
+    fn default() -> Self {
+        StopRuleParams {
+            spin_body_slip_deg: defaults::spin_body_slip_deg(),
+            spin_heading_error_deg: defaults::spin_heading_error_deg(),
+            spin_check_min_speed_ms: defaults::spin_check_min_speed_ms(),
+            spin_min_amount_deg: defaults::spin_min_amount_deg(),
+            rolling_back_speed_ms: defaults::rolling_back_speed_ms(),
+            off_track_abort_m: defaults::off_track_abort_m(),
+            lock_check_min_speed_ms: defaults::lock_check_min_speed_ms(),
+            locked_rim_speed_share: defaults::locked_rim_speed_share(),
+            unfinished_min_amount: defaults::unfinished_min_amount(),
+            diverged_bounce_m: defaults::diverged_bounce_m(),
+            diverged_heave_m: defaults::diverged_heave_m(),
+            diverged_body_angle_rad: defaults::diverged_body_angle_rad(),
+        }
+    }
+}
+
 /// The values of the fields a vehicle file may leave out: the shipped car's
 /// (`data/vehicles/focus_st170.toml` states their sources; all are judgements).
 mod defaults {
@@ -269,6 +395,54 @@ mod defaults {
     }
     pub fn rolling_resistance_fade_rad_per_s() -> f64 {
         0.5
+    }
+    pub fn slip_speed_floor_ms() -> f64 {
+        1.0
+    }
+    pub fn relaxation_speed_floor_ms() -> f64 {
+        0.3
+    }
+    pub fn max_relaxation_rate_per_s() -> f64 {
+        200.0
+    }
+    pub fn tyre_half_width_m() -> f64 {
+        0.1
+    }
+    pub fn spin_body_slip_deg() -> f64 {
+        20.0
+    }
+    pub fn spin_heading_error_deg() -> f64 {
+        60.0
+    }
+    pub fn spin_check_min_speed_ms() -> f64 {
+        3.0
+    }
+    pub fn spin_min_amount_deg() -> f64 {
+        1.0
+    }
+    pub fn rolling_back_speed_ms() -> f64 {
+        0.5
+    }
+    pub fn off_track_abort_m() -> f64 {
+        2.0
+    }
+    pub fn lock_check_min_speed_ms() -> f64 {
+        5.0
+    }
+    pub fn locked_rim_speed_share() -> f64 {
+        0.05
+    }
+    pub fn unfinished_min_amount() -> f64 {
+        0.01
+    }
+    pub fn diverged_bounce_m() -> f64 {
+        0.25
+    }
+    pub fn diverged_heave_m() -> f64 {
+        0.5
+    }
+    pub fn diverged_body_angle_rad() -> f64 {
+        0.6
     }
 }
 
@@ -396,6 +570,13 @@ impl VehicleParams {
             m.cg_height_m,
         )?;
         within(file, "geometry.body_width_m", g.body_width_m, 0.5, 3.0)?;
+        within(
+            file,
+            "geometry.tyre_half_width_m",
+            g.tyre_half_width_m,
+            0.02,
+            0.3,
+        )?;
 
         let s = &self.suspension;
         positive(
@@ -663,6 +844,102 @@ impl VehicleParams {
             10.0,
         )?;
 
+        let c = &self.tyre_contact;
+        within(
+            file,
+            "tyre_contact.slip_speed_floor_ms",
+            c.slip_speed_floor_ms,
+            0.1,
+            5.0,
+        )?;
+        within(
+            file,
+            "tyre_contact.relaxation_speed_floor_ms",
+            c.relaxation_speed_floor_ms,
+            0.01,
+            5.0,
+        )?;
+        within(
+            file,
+            "tyre_contact.max_relaxation_rate_per_s",
+            c.max_relaxation_rate_per_s,
+            10.0,
+            250.0,
+        )?;
+
+        let r = &self.stop_rules;
+        for (field, v, lo, hi) in [
+            (
+                "stop_rules.spin_body_slip_deg",
+                r.spin_body_slip_deg,
+                15.0,
+                90.0,
+            ),
+            (
+                "stop_rules.spin_heading_error_deg",
+                r.spin_heading_error_deg,
+                10.0,
+                180.0,
+            ),
+            (
+                "stop_rules.spin_check_min_speed_ms",
+                r.spin_check_min_speed_ms,
+                0.0,
+                30.0,
+            ),
+            (
+                "stop_rules.spin_min_amount_deg",
+                r.spin_min_amount_deg,
+                0.0,
+                10.0,
+            ),
+            (
+                "stop_rules.rolling_back_speed_ms",
+                r.rolling_back_speed_ms,
+                0.0,
+                10.0,
+            ),
+            (
+                "stop_rules.off_track_abort_m",
+                r.off_track_abort_m,
+                0.0,
+                20.0,
+            ),
+            (
+                "stop_rules.lock_check_min_speed_ms",
+                r.lock_check_min_speed_ms,
+                0.0,
+                30.0,
+            ),
+            (
+                "stop_rules.locked_rim_speed_share",
+                r.locked_rim_speed_share,
+                0.0,
+                0.5,
+            ),
+            (
+                "stop_rules.unfinished_min_amount",
+                r.unfinished_min_amount,
+                0.0,
+                1.0,
+            ),
+            (
+                "stop_rules.diverged_bounce_m",
+                r.diverged_bounce_m,
+                0.05,
+                1.0,
+            ),
+            ("stop_rules.diverged_heave_m", r.diverged_heave_m, 0.05, 2.0),
+            (
+                "stop_rules.diverged_body_angle_rad",
+                r.diverged_body_angle_rad,
+                0.1,
+                1.5,
+            ),
+        ] {
+            within(file, field, v, lo, hi)?;
+        }
+
         self.tyre.validate(file)
     }
 }
@@ -672,8 +949,9 @@ mod tests {
     use super::*;
 
     /// The fields added after the first car files (those with defaults): a
-    /// file written before them leaves them out.
-    const ADDED_FIELDS: [&str; 11] = [
+    /// file written before them leaves them out. The section headers of
+    /// [`SECTIONS_ADDED`] go too: a file may leave a whole new section out.
+    const ADDED_FIELDS: [&str; 29] = [
         "idle_governor_band_rpm",
         "idle_governor_max_throttle",
         "rev_limiter_band_rpm",
@@ -685,33 +963,97 @@ mod tests {
         "abs_min_speed_ms",
         "handbrake_torque_ratio",
         "rolling_resistance_fade_rad_per_s",
+        "tyre_half_width_m",
+        "slip_speed_floor_ms",
+        "relaxation_speed_floor_ms",
+        "max_relaxation_rate_per_s",
+        "camber_sign_smoothing_rad",
+        "min_camber_friction_factor",
+        "spin_body_slip_deg",
+        "spin_heading_error_deg",
+        "spin_check_min_speed_ms",
+        "spin_min_amount_deg",
+        "rolling_back_speed_ms",
+        "off_track_abort_m",
+        "lock_check_min_speed_ms",
+        "locked_rim_speed_share",
+        "unfinished_min_amount",
+        "diverged_bounce_m",
+        "diverged_heave_m",
+        "diverged_body_angle_rad",
     ];
+
+    /// Sections added after the first car files, all of whose fields have defaults.
+    const SECTIONS_ADDED: [&str; 2] = ["[tyre_contact]", "[stop_rules]"];
+
+    /// The shipped file without the added fields and sections.
+    fn older_file() -> String {
+        crate::defaults::VEHICLE_TOML
+            .lines()
+            .filter(|line| {
+                let key = line.split('=').next().unwrap_or("").trim();
+                !ADDED_FIELDS.contains(&key) && !SECTIONS_ADDED.contains(&line.trim())
+            })
+            .map(|line| format!("{line}\n"))
+            .collect()
+    }
 
     /// A car file without the added fields loads as the same car: the
     /// defaults are the shipped car's values, so older files drive as before.
     #[test]
     fn a_file_without_the_added_fields_is_the_same_car() {
         let shipped = crate::defaults::VEHICLE_TOML;
-        let older: String = shipped
-            .lines()
-            .filter(|line| {
-                let key = line.split('=').next().unwrap_or("").trim();
-                !ADDED_FIELDS.contains(&key)
-            })
-            .map(|line| format!("{line}\n"))
-            .collect();
+        let older = older_file();
         assert_eq!(
             shipped.lines().count() - older.lines().count(),
-            ADDED_FIELDS.len(),
+            ADDED_FIELDS.len() + SECTIONS_ADDED.len(),
             "each added field is one line of the shipped file"
         );
+        for section in SECTIONS_ADDED {
+            assert!(!older.contains(section), "{section}");
+        }
         let a = VehicleParams::from_toml("shipped", shipped).unwrap();
         let b = VehicleParams::from_toml("older", &older).unwrap();
         assert_eq!(a, b);
+        assert_eq!(b.stop_rules, StopRuleParams::default());
+        assert_eq!(b.tyre_contact, TyreContactParams::default());
+    }
+
+    /// The values the code had before they were data (`sim::monitor`,
+    /// `model::tyres`, `tyre`): the shipped file and the defaults keep them.
+    #[test]
+    fn the_moved_constants_keep_their_values() {
+        let p = VehicleParams::from_toml("shipped", crate::defaults::VEHICLE_TOML).unwrap();
+        let r = &p.stop_rules;
+        let got = [
+            r.spin_body_slip_deg,
+            r.spin_heading_error_deg,
+            r.spin_check_min_speed_ms,
+            r.spin_min_amount_deg,
+            r.rolling_back_speed_ms,
+            r.off_track_abort_m,
+            r.lock_check_min_speed_ms,
+            r.locked_rim_speed_share,
+            r.unfinished_min_amount,
+            r.diverged_bounce_m,
+            r.diverged_heave_m,
+            r.diverged_body_angle_rad,
+            p.geometry.tyre_half_width_m,
+            p.tyre_contact.slip_speed_floor_ms,
+            p.tyre_contact.relaxation_speed_floor_ms,
+            p.tyre_contact.max_relaxation_rate_per_s,
+        ];
+        let want = [
+            20.0, 60.0, 3.0, 1.0, 0.5, 2.0, 5.0, 0.05, 0.01, 0.25, 0.5, 0.6, 0.1, 1.0, 0.3, 200.0,
+        ];
+        assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits));
+        let TyreParams::MagicFormula52(mf) = &p.tyre;
+        assert_eq!(mf.camber_sign_smoothing_rad.to_bits(), 0.01f64.to_bits());
+        assert_eq!(mf.min_camber_friction_factor.to_bits(), 0.1f64.to_bits());
     }
 
     /// Each added field is range-checked like the others, naming itself:
-    /// accepted at both ends of its range, refused just outside them.
+    /// accepted at both ends of its range, refused just outside them and as NaN.
     #[test]
     fn an_added_field_out_of_range_is_refused_by_name() {
         let shipped = crate::defaults::VEHICLE_TOML;
@@ -739,6 +1081,24 @@ mod tests {
             ("abs_min_speed_ms", 0.0, 20.0),
             ("handbrake_torque_ratio", 0.0, 10.0),
             ("rolling_resistance_fade_rad_per_s", 0.01, 10.0),
+            ("tyre_half_width_m", 0.02, 0.3),
+            ("slip_speed_floor_ms", 0.1, 5.0),
+            ("relaxation_speed_floor_ms", 0.01, 5.0),
+            ("max_relaxation_rate_per_s", 10.0, 250.0),
+            ("camber_sign_smoothing_rad", 1e-4, 0.1),
+            ("min_camber_friction_factor", 0.0, 1.0),
+            ("spin_body_slip_deg", 15.0, 90.0),
+            ("spin_heading_error_deg", 10.0, 180.0),
+            ("spin_check_min_speed_ms", 0.0, 30.0),
+            ("spin_min_amount_deg", 0.0, 10.0),
+            ("rolling_back_speed_ms", 0.0, 10.0),
+            ("off_track_abort_m", 0.0, 20.0),
+            ("lock_check_min_speed_ms", 0.0, 30.0),
+            ("locked_rim_speed_share", 0.0, 0.5),
+            ("unfinished_min_amount", 0.0, 1.0),
+            ("diverged_bounce_m", 0.05, 1.0),
+            ("diverged_heave_m", 0.05, 2.0),
+            ("diverged_body_angle_rad", 0.1, 1.5),
         ];
         assert_eq!(ranges.len(), ADDED_FIELDS.len());
         for (field, lo, hi) in ranges {
@@ -754,6 +1114,7 @@ mod tests {
                 } else {
                     with(field, bad)
                 };
+                assert!(text.contains(&format!("{field} = ")), "{field}");
                 let err = VehicleParams::from_toml("car.toml", &text).unwrap_err();
                 assert!(err.to_string().contains(field), "{field} = {bad}: {err}");
             }

@@ -257,6 +257,27 @@ pub struct MagicFormula52 {
     /// Curvature of the friction potential around its optimum [1/rad²]:
     /// `μ_γ = 1 + c (γ_opt² − (γ_f − γ_opt)²)`, so an upright wheel has μ_γ = 1.
     pub camber_friction_curvature_per_rad2: f64,
+    /// Slip angle over which the sign of α is smoothed in the friction
+    /// potential, `−sign(α) ≈ −u/√(u² + 1)` with `u = α/this`, so that the model
+    /// has no kink at α = 0 [rad], [1e-4, 0.1]. Absent: 0.01 rad.
+    #[serde(default = "camber_sign_smoothing_rad")]
+    pub camber_sign_smoothing_rad: f64,
+    /// Floor of the friction potential factor μ_γ, so that a wheel leaning
+    /// far the wrong way keeps some grip [-], [0, 1]. Absent: 0.1.
+    #[serde(default = "min_camber_friction_factor")]
+    pub min_camber_friction_factor: f64,
+}
+
+/// The shipped tyre's value of [`MagicFormula52::camber_sign_smoothing_rad`]
+/// (a file may leave it out). Judgement.
+fn camber_sign_smoothing_rad() -> f64 {
+    0.01
+}
+
+/// The shipped tyre's value of [`MagicFormula52::min_camber_friction_factor`]
+/// (a file may leave it out). Judgement.
+fn min_camber_friction_factor() -> f64 {
+    0.1
 }
 
 /// The coefficients of a [`MagicFormula52`] as its formula reads them, each
@@ -271,6 +292,8 @@ pub(crate) struct Coefficients<T> {
     optimal_lean_rad: T,
     optimal_lean_rad_squared: T,
     camber_friction_curvature_per_rad2: T,
+    camber_sign_smoothing_rad: T,
+    min_camber_friction_factor: f64,
     pcx1: T,
     pdx1: T,
     pdx2: T,
@@ -320,6 +343,8 @@ impl<T: Lanes> Coefficients<T> {
             optimal_lean_rad: s(mf.optimal_lean_rad),
             optimal_lean_rad_squared: s(mf.optimal_lean_rad * mf.optimal_lean_rad),
             camber_friction_curvature_per_rad2: s(mf.camber_friction_curvature_per_rad2),
+            camber_sign_smoothing_rad: s(mf.camber_sign_smoothing_rad),
+            min_camber_friction_factor: mf.min_camber_friction_factor,
             pcx1: s(mf.pcx1),
             pdx1: s(mf.pdx1),
             pdx2: s(mf.pdx2),
@@ -367,9 +392,6 @@ fn cos_c_atan<T: Lanes>((c_is_one, c): (bool, T), y: T) -> T {
         (y.atan() * c).cos()
     }
 }
-
-/// Slip below which the sign of a smoothed function changes (avoids a kink at 0).
-const SIGN_SMOOTHING_RAD: f64 = 0.01;
 
 impl MagicFormula52 {
     fn validate(&self, file: &str) -> Result<(), ParamError> {
@@ -444,6 +466,28 @@ impl MagicFormula52 {
                 "tyre",
                 "every coefficient must be a finite number",
             ));
+        }
+        for (field, v, lo, hi) in [
+            (
+                "tyre.camber_sign_smoothing_rad",
+                self.camber_sign_smoothing_rad,
+                1e-4,
+                0.1,
+            ),
+            (
+                "tyre.min_camber_friction_factor",
+                self.min_camber_friction_factor,
+                0.0,
+                1.0,
+            ),
+        ] {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(ParamError::invalid(
+                    file,
+                    field,
+                    format!("must lie in [{lo}, {hi}], got {v}"),
+                ));
+            }
         }
         // The friction at 1.5 × nominal load must stay positive, or the load
         // sensitivity would flip the force at high loads.
@@ -541,11 +585,11 @@ impl MagicFormula52 {
     fn camber_friction<T: Lanes>(c: &Coefficients<T>, lean_rad: T, slip_angle_rad: T) -> T {
         // The lateral force points against the slip angle: lean "into the force"
         // is lean times −sign(α), smoothed so that the model has no kink at α = 0.
-        let u = slip_angle_rad / SIGN_SMOOTHING_RAD;
+        let u = slip_angle_rad / c.camber_sign_smoothing_rad;
         let into_force = -lean_rad * u / (u * u + 1.0).sqrt();
         let d = into_force - c.optimal_lean_rad;
         ((c.optimal_lean_rad_squared - d * d) * c.camber_friction_curvature_per_rad2 + 1.0)
-            .max_of(0.1)
+            .max_of(c.min_camber_friction_factor)
     }
 
     /// The Magic Formula, written once for one tyre or four (see the type's
@@ -572,6 +616,7 @@ impl MagicFormula52 {
         // --- pure longitudinal slip
         let cx = c.pcx1;
         let mux = (dfz * c.pdx2 + c.pdx1) * lambda_mu;
+        // `max_of(1e-6)`: numerical guard (B = K/(C D) at zero load), not physics.
         let dx = (mux * fz).max_of(1e-6);
         let kx = fz * (dfz * c.pkx2 + c.pkx1) * (dfz * c.pkx3).exp() * c.lkx;
         let ex = ((dfz * c.pex2 + c.pex1 + dfz * c.pex3 * dfz)
@@ -584,6 +629,7 @@ impl MagicFormula52 {
         // --- pure lateral slip, with camber thrust as an equivalent slip-angle shift
         let cy = c.pcy1;
         let muy = (dfz * c.pdy2 + c.pdy1) * lambda_mu;
+        // `max_of(1e-6)`: numerical guard, as for `dx`.
         let dy = (muy * fz).max_of(1e-6);
         // sin(2 atan(u)) = 2u / (1 + u²)
         let u = fz / c.pky2_fnomin;

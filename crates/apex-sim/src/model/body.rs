@@ -96,6 +96,7 @@ impl Body {
     }
 
     /// ISO slip angle of the rear axle's velocity, `atan((v − r b)/u)` [rad].
+    /// (A reported statistic; `max(1.0)` is a numerical guard against u → 0, not physics.)
     #[inline]
     pub fn rear_axle_slip_rad(&self, s: &StateVector) -> f64 {
         ((s[ix::V] - s[ix::YAW_RATE] * self.cg_to_rear_axle_m) / s[ix::U].abs().max(1.0)).atan()

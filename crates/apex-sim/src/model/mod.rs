@@ -42,7 +42,7 @@ pub use powertrain::{engine_rpm, interp, Powertrain};
 pub use start::initial_state;
 pub use steering::Steering;
 pub use suspension::Suspension;
-pub use tyres::{Tyres, MAX_RELAXATION_RATE_PER_S, RELAXATION_SPEED_FLOOR_MS, SLIP_SPEED_FLOOR_MS};
+pub use tyres::Tyres;
 pub use wheels::Wheels;
 
 use crate::params::VehicleParams;

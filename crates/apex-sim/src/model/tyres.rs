@@ -20,15 +20,6 @@ use crate::tyre::{TyreModel, TyreParams, WheelCoefficients, WheelForces, WheelIn
 /// States the tyres own: the lagged longitudinal and lateral forces.
 pub const STATES: std::ops::Range<usize> = ix::FX..ix::FY + 4;
 
-/// Speed below which slip is measured against this floor instead of the wheel's
-/// own speed [m/s]: keeps κ and α finite at standstill (far below the manoeuvre's speeds).
-pub const SLIP_SPEED_FLOOR_MS: f64 = 1.0;
-/// Extra speed in the relaxation rate so that forces still build at standstill [m/s].
-pub const RELAXATION_SPEED_FLOOR_MS: f64 = 0.3;
-/// Upper bound of the tyre-force lag rate [1/s]: a 5 ms lag, below the model's 20 Hz
-/// validity band and inside the stability region of RK4 up to the largest step.
-pub const MAX_RELAXATION_RATE_PER_S: f64 = 200.0;
-
 /// The tyre model with the tyres' mounting on the car.
 #[derive(Debug, Clone)]
 pub struct Tyres {
@@ -45,6 +36,13 @@ pub struct Tyres {
     pub static_lean_rad: [f64; 4],
     /// Share of the body's roll that reaches each wheel's inclination [-].
     pub roll_camber: [f64; 4],
+    /// Slip is measured against at least this speed [m/s]
+    /// (`tyre_contact.slip_speed_floor_ms`).
+    pub slip_speed_floor_ms: f64,
+    /// Extra speed in the relaxation rate [m/s] (`tyre_contact.relaxation_speed_floor_ms`).
+    pub relaxation_speed_floor_ms: f64,
+    /// Upper bound of the force lag rate [1/s] (`tyre_contact.max_relaxation_rate_per_s`).
+    pub max_relaxation_rate_per_s: f64,
     /// The tyre model's coefficients in SIMD lanes (from `model`, made once).
     coefficients: WheelCoefficients,
 }
@@ -69,6 +67,9 @@ impl Tyres {
             roll_camber: super::suspension::per_corner(s.roll_camber_front, s.roll_camber_rear),
             coefficients: model.wheel_coefficients(),
             model,
+            slip_speed_floor_ms: p.tyre_contact.slip_speed_floor_ms,
+            relaxation_speed_floor_ms: p.tyre_contact.relaxation_speed_floor_ms,
+            max_relaxation_rate_per_s: p.tyre_contact.max_relaxation_rate_per_s,
         }
     }
 
@@ -108,7 +109,12 @@ impl Tyres {
         std::array::from_fn(|i| {
             let contact = body.contact_velocity(i, &velocity_cg, s[ix::YAW_RATE], steer);
             let re = self.rolling_radius(i, s[ix::BOUNCE + i]);
-            slip_ratio(s[ix::WHEEL_SPEED + i], re, contact.x)
+            slip_ratio(
+                s[ix::WHEEL_SPEED + i],
+                re,
+                contact.x,
+                self.slip_speed_floor_ms,
+            )
         })
     }
 
@@ -140,8 +146,8 @@ impl Tyres {
             let (vxw, vyw) = (contact_v.x, contact_v.y);
             let re = self.rolling_radius(i, dz);
             let omega = s[ix::WHEEL_SPEED + i];
-            let denom = vxw.abs().max(SLIP_SPEED_FLOOR_MS);
-            kappa[i] = slip_ratio(omega, re, vxw);
+            let denom = vxw.abs().max(self.slip_speed_floor_ms);
+            kappa[i] = slip_ratio(omega, re, vxw, self.slip_speed_floor_ms);
             alpha[i] = vyw / denom; // its atan below, four wheels at once
             contact_speed_ms[i] = vxw;
             rolling_speed_ms[i] = omega * re;
@@ -188,12 +194,14 @@ impl Tyres {
             let (vxw, rolling_i) = (contact.contact_speed_ms[i], contact.rolling_speed_ms[i]);
             let rolling = vxw.abs().max(rolling_i.abs());
             let slipping_x = (rolling_i - vxw).abs() * ss.slip_stiffness_over_peak[i];
-            let rate_x = rolling.max(slipping_x) + RELAXATION_SPEED_FLOOR_MS;
-            let rate_y = rolling + RELAXATION_SPEED_FLOOR_MS;
+            let rate_x = rolling.max(slipping_x) + self.relaxation_speed_floor_ms;
+            let rate_y = rolling + self.relaxation_speed_floor_ms;
             let fx = s[ix::FX + i];
             let fy = s[ix::FY + i];
-            let lambda_x = (rate_x / self.relaxation_length_x_m).min(MAX_RELAXATION_RATE_PER_S);
-            let lambda_y = (rate_y / self.relaxation_length_y_m).min(MAX_RELAXATION_RATE_PER_S);
+            let lambda_x =
+                (rate_x / self.relaxation_length_x_m).min(self.max_relaxation_rate_per_s);
+            let lambda_y =
+                (rate_y / self.relaxation_length_y_m).min(self.max_relaxation_rate_per_s);
             rates.fx[i] = lambda_x * (ss.fx_n[i] - fx);
             rates.fy[i] = lambda_y * (ss.fy_n[i] - fy);
             aligning_moment_nm[i] = -ss.pneumatic_trail_m[i] * fy;
@@ -235,6 +243,6 @@ impl TyreRates {
 /// turning at `omega` [rad/s] with rolling radius `re` [m] whose contact point
 /// moves at `vxw` [m/s] along the wheel (ISO 8855; see [`crate::tyre`]).
 #[inline]
-fn slip_ratio(omega: f64, re: f64, vxw: f64) -> f64 {
-    (omega * re - vxw) / vxw.abs().max(SLIP_SPEED_FLOOR_MS)
+fn slip_ratio(omega: f64, re: f64, vxw: f64, floor_ms: f64) -> f64 {
+    (omega * re - vxw) / vxw.abs().max(floor_ms)
 }

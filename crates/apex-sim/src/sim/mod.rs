@@ -17,16 +17,12 @@ use crate::model::{
     ground_speed, initial_state, ix, Held, Inputs, Outputs, StateVector, Surroundings, Vehicle,
     N_STATES,
 };
+use crate::params::StopRuleParams;
 use crate::track::Track;
 use crate::SimError;
 
 pub use ecu::Shift;
 use monitor::{Stats, TrackMonitor};
-pub use monitor::{
-    LOCKED_RIM_SPEED_SHARE, LOCK_CHECK_MIN_SPEED_MS, OFF_TRACK_ABORT_M, ROLLING_BACK_SPEED_MS,
-    SPIN_BODY_SLIP_DEG, SPIN_CHECK_MIN_SPEED_MS, SPIN_HEADING_ERROR_DEG, TYRE_HALF_WIDTH_M,
-    UNFINISHED_MIN_AMOUNT,
-};
 pub use trace::{timeseries_csv, TraceRow};
 
 /// Largest step the integrator accepts [s] (stability of the stiffest loop, the wheel/tyre spin mode).
@@ -275,6 +271,7 @@ pub fn simulate_from(
         .record_interval_s
         .map(|r| ((r / dt).round() as u64).max(1));
 
+    let rules = &vehicle.params.stop_rules;
     let mut stats = Stats::new(u0);
     let mut lock_time_s = 0.0;
     let mut t = t0;
@@ -373,16 +370,16 @@ pub fn simulate_from(
             lock_time_s += dt;
         }
         if config.enforce_track {
-            if let Some(spin) = monitor::spin(&s, &place, t) {
+            if let Some(spin) = monitor::spin(rules, &s, &place, t) {
                 stop_reason = Some(spin);
                 break;
             }
         }
-        if config.enforce_track && place.worst_edge_m > OFF_TRACK_ABORT_M {
+        if config.enforce_track && place.worst_edge_m > rules.off_track_abort_m {
             stopped_in_wall = true;
             break;
         }
-        if let Some(what) = monitor::unphysical(&s) {
+        if let Some(what) = monitor::unphysical(rules, &s) {
             stop_reason = Some(Violation {
                 kind: ViolationKind::Diverged,
                 detail: format!(
@@ -394,7 +391,7 @@ pub fn simulate_from(
             });
             break;
         }
-        if config.enforce_track && s[ix::U] < -ROLLING_BACK_SPEED_MS {
+        if config.enforce_track && s[ix::U] < -rules.rolling_back_speed_ms {
             stop_reason = Some(Violation {
                 kind: ViolationKind::Spin,
                 detail: format!("car rolling backwards at t = {t:.2} s"),
@@ -411,7 +408,7 @@ pub fn simulate_from(
         stop_reason,
         stopped_in_wall,
     };
-    let summary = summarise(track, &monitor, &stats, u0, ending, step - step0);
+    let summary = summarise(track, rules, &monitor, &stats, u0, ending, step - step0);
     Ok(SimResult {
         summary,
         trace,
@@ -553,6 +550,8 @@ fn lock_reversed_wheels(
     handbrake: f64,
 ) {
     for i in 0..4 {
+        // `1e-6`: numerical guard (a pressure that has decayed to rounding
+        // noise is no brake), not physics.
         let braking = s[ix::BRAKE_PRESSURE + i] > 1e-6 || (i >= 2 && handbrake > 0.0);
         let w = &mut s[ix::WHEEL_SPEED + i];
         if braking && old_omega[i] != 0.0 && (*w * old_omega[i] < 0.0) {
@@ -577,6 +576,7 @@ struct Ending {
 /// The run's summary and its violations from what the monitor saw.
 fn summarise(
     track: &Track,
+    rules: &StopRuleParams,
     monitor: &TrackMonitor,
     stats: &Stats,
     u0: f64,
@@ -615,7 +615,8 @@ fn summarise(
             let short_m = (point_c - last_s).max(0.0);
             // The size of "how far short" is the same whether time ran out or the car hit
             // the wall, so that constraint handling sees one continuous measure.
-            let amount = short_m / point_c.max(1.0) + UNFINISHED_MIN_AMOUNT;
+            // `point_c.max(1.0)`: numerical guard (a C at or near A), not a rule.
+            let amount = short_m / point_c.max(1.0) + rules.unfinished_min_amount;
             let only_off_track = violations.iter().all(|v| v.kind == ViolationKind::OffTrack);
             if ending.stopped_in_wall {
                 let detail =

@@ -4,35 +4,16 @@
 //!
 //! The stop rules are definitions of the paper's constraints (c3 locked
 //! wheels, c5 spin) and of "the run has failed", not physics: their
-//! thresholds are named here, each a judgement.
+//! thresholds are data, the vehicle file's `[stop_rules]`
+//! ([`crate::params::StopRuleParams`], each a judgement), read here as plain
+//! fields of the vehicle's parameters.
 
 use nalgebra::{Isometry2, Point2, Vector2};
 
 use super::{Split, Violation, ViolationKind};
 use crate::model::{ground_speed, ix, Inputs, Outputs, StateVector, Vehicle};
+use crate::params::StopRuleParams;
 use crate::track::Track;
-
-/// Thresholds of the spin check (c5) [deg]: body slip at the CG, and the
-/// heading's error against the track's direction. Judgement.
-pub const SPIN_BODY_SLIP_DEG: f64 = 20.0;
-pub const SPIN_HEADING_ERROR_DEG: f64 = 60.0;
-/// The spin check applies above this speed [m/s] (body slip is undefined near
-/// rest). Judgement.
-pub const SPIN_CHECK_MIN_SPEED_MS: f64 = 3.0;
-/// A run stops early when a tyre is this far beyond the road edge [m]: the car is in the wall.
-pub const OFF_TRACK_ABORT_M: f64 = 2.0;
-/// Half width of a tyre's tread for the track-limit check [m].
-pub const TYRE_HALF_WIDTH_M: f64 = 0.1;
-/// A wheel counts as locked (c3) above this ground speed [m/s] when its rim
-/// turns slower than [`LOCKED_RIM_SPEED_SHARE`] of the ground speed. Judgement.
-pub const LOCK_CHECK_MIN_SPEED_MS: f64 = 5.0;
-pub const LOCKED_RIM_SPEED_SHARE: f64 = 0.05;
-/// On a track, a car moving backwards faster than this has spun [m/s]. Judgement.
-pub const ROLLING_BACK_SPEED_MS: f64 = 0.5;
-/// The size of an unfinished run's violation is its shortfall as a share of
-/// A→C plus this, so that one that stops just short of C still counts as
-/// infeasible in the constraint handling. Judgement.
-pub const UNFINISHED_MIN_AMOUNT: f64 = 0.01;
 
 /// Running maxima and minima over A→C.
 pub(super) struct Stats {
@@ -155,12 +136,13 @@ impl<'a> TrackMonitor<'a> {
         let pos = track.project(s[ix::X], s[ix::Y], &mut self.hint);
         let heading_err = wrap_angle(s[ix::YAW] - pos.heading_rad);
         let mut worst_edge = f64::NEG_INFINITY;
+        let tyre_half_width_m = vehicle.params.geometry.tyre_half_width_m;
         let beyond_edge = |s_m: f64, n_m: f64| {
             let (width_left, width_right) = track.widths_at(s_m);
             if n_m >= 0.0 {
-                n_m + TYRE_HALF_WIDTH_M - width_left
+                n_m + tyre_half_width_m - width_left
             } else {
-                -n_m + TYRE_HALF_WIDTH_M - width_right
+                -n_m + tyre_half_width_m - width_right
             }
         };
         let (x, y) = (&vehicle.body.wheel_x_m, &vehicle.body.wheel_y_m);
@@ -232,29 +214,36 @@ impl<'a> TrackMonitor<'a> {
 
 /// Whether a wheel counts as locked for constraint c3 at ground speed `speed_ms`.
 pub(super) fn a_wheel_is_locked(vehicle: &Vehicle, s: &StateVector, speed_ms: f64) -> bool {
-    speed_ms > LOCK_CHECK_MIN_SPEED_MS
+    let rules = &vehicle.params.stop_rules;
+    speed_ms > rules.lock_check_min_speed_ms
         && (0..4).any(|i| {
             s[ix::WHEEL_SPEED + i].abs() * vehicle.tyres.unloaded_radius_m
-                < LOCKED_RIM_SPEED_SHARE * speed_ms
+                < rules.locked_rim_speed_share * speed_ms
         })
 }
 
 /// The spin violation (c5), if the car has spun: too much body slip or
 /// heading error at speed.
-pub(super) fn spin(s: &StateVector, place: &Place, t: f64) -> Option<Violation> {
+pub(super) fn spin(
+    rules: &StopRuleParams,
+    s: &StateVector,
+    place: &Place,
+    t: f64,
+) -> Option<Violation> {
     let heading_err = place.heading_error_rad;
     // A lateral speed at most a quarter of the forward one is a body slip of at
-    // most atan(1/4) ≈ 14°, far below the threshold whatever the rounding: the
-    // answer without the atan2 (NaN takes the full test).
-    const _: () = assert!(SPIN_BODY_SLIP_DEG > 15.0);
-    let heading_spins = heading_err.abs().to_degrees() > SPIN_HEADING_ERROR_DEG;
+    // most atan(1/4) ≈ 14°, below the threshold whatever the rounding (the
+    // validation keeps `spin_body_slip_deg` ≥ 15°): the answer without the
+    // atan2 (NaN takes the full test). The 0.25 is that bound, not a rule.
+    let heading_spins = heading_err.abs().to_degrees() > rules.spin_heading_error_deg;
+    // `max(1e-3)`: numerical guard (a forward speed of zero or below), not physics.
     if s[ix::V].abs() <= 0.25 * s[ix::U].max(1e-3) && !heading_spins {
         return None;
     }
     let beta = s[ix::V].atan2(s[ix::U].max(1e-3));
-    if place.speed_ms > SPIN_CHECK_MIN_SPEED_MS
-        && (beta.abs().to_degrees() > SPIN_BODY_SLIP_DEG
-            || heading_err.abs().to_degrees() > SPIN_HEADING_ERROR_DEG)
+    if place.speed_ms > rules.spin_check_min_speed_ms
+        && (beta.abs().to_degrees() > rules.spin_body_slip_deg
+            || heading_err.abs().to_degrees() > rules.spin_heading_error_deg)
     {
         Some(Violation {
             kind: ViolationKind::Spin,
@@ -264,10 +253,10 @@ pub(super) fn spin(s: &StateVector, place: &Place, t: f64) -> Option<Violation> 
                 heading_err.to_degrees(),
                 place.s_m
             ),
-            amount: (beta.abs().to_degrees() - SPIN_BODY_SLIP_DEG)
-                .max(heading_err.abs().to_degrees() - SPIN_HEADING_ERROR_DEG)
+            amount: (beta.abs().to_degrees() - rules.spin_body_slip_deg)
+                .max(heading_err.abs().to_degrees() - rules.spin_heading_error_deg)
                 .max(0.0)
-                + 1.0,
+                + rules.spin_min_amount_deg,
         })
     } else {
         None
@@ -277,13 +266,10 @@ pub(super) fn spin(s: &StateVector, place: &Place, t: f64) -> Option<Violation> 
 /// A state no car on a flat road reaches: the sign of an integration that has
 /// gone unstable (a stiff mode beyond the step), caught before it turns into
 /// a plausible-looking result (a car that "flies" off the road).
-pub(super) fn unphysical(s: &StateVector) -> Option<String> {
-    /// Bounds far outside any real motion on a flat road [m], [rad].
-    const MAX_BOUNCE_M: f64 = 0.25;
-    const MAX_HEAVE_M: f64 = 0.5;
-    const MAX_BODY_ANGLE_RAD: f64 = 0.6;
+/// The bounds (`stop_rules.diverged_*`) are far outside any real motion on a flat road.
+pub(super) fn unphysical(rules: &StopRuleParams, s: &StateVector) -> Option<String> {
     for i in 0..4 {
-        if s[ix::BOUNCE + i].abs() > MAX_BOUNCE_M {
+        if s[ix::BOUNCE + i].abs() > rules.diverged_bounce_m {
             return Some(format!(
                 "wheel {} moved {:.2} m from its rest position",
                 ["FL", "FR", "RL", "RR"][i],
@@ -291,11 +277,11 @@ pub(super) fn unphysical(s: &StateVector) -> Option<String> {
             ));
         }
     }
-    if s[ix::Z].abs() > MAX_HEAVE_M {
+    if s[ix::Z].abs() > rules.diverged_heave_m {
         return Some(format!("the body heaved {:.2} m", s[ix::Z]));
     }
     for (name, k) in [("roll", ix::ROLL), ("pitch", ix::PITCH)] {
-        if s[k].abs() > MAX_BODY_ANGLE_RAD {
+        if s[k].abs() > rules.diverged_body_angle_rad {
             return Some(format!("body {name} reached {:.0}°", s[k].to_degrees()));
         }
     }

@@ -56,6 +56,7 @@ pub(super) fn trace_row(
         ax_ms2: o.ax_ms2,
         ay_ms2: o.ay_ms2,
         yaw_rate_degs: s[ix::YAW_RATE].to_degrees(),
+        // `max(1e-3)`: numerical guard (body slip at rest), not physics.
         body_slip_deg: s[ix::V].atan2(s[ix::U].abs().max(1e-3)).to_degrees(),
         rear_slip_deg: -v.body.rear_axle_slip_rad(s).to_degrees(),
         steering_wheel_deg: d.steering_wheel_rad.to_degrees(),
