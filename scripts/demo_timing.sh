@@ -13,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 threads=${1:-$(nproc)}
-apex=$PWD/target/release/apex
+apex=${APEX_BIN:-$PWD/target/release/apex}
 [ -x "$apex" ] || { echo "build first: cargo build --release -p apex" >&2; exit 2; }
 work=$(mktemp -d)
 up=""

@@ -8,6 +8,7 @@
 #   cargo build --release -p apex
 #   scripts/service_vs_local.sh [EVALUATIONS] [POPULATION] [THREADS]   # defaults 10000 100 all cores
 #
+# APEX_BIN=PATH runs another apex binary (an older build, say).
 # WORKER_BATCH=N gives `apex worker` a fixed `--batch N` (default: its own);
 # WORKERS=K runs K worker processes sharing the THREADS (default 1).
 #
@@ -18,7 +19,7 @@ cd "$(dirname "$0")/.."
 evaluations=${1:-10000}
 population=${2:-100}
 threads=${3:-$(nproc)}
-apex=$PWD/target/release/apex
+apex=${APEX_BIN:-$PWD/target/release/apex}
 [ -x "$apex" ] || { echo "build first: cargo build --release -p apex" >&2; exit 2; }
 work=$(mktemp -d)
 pids=()
