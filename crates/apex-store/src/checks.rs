@@ -56,6 +56,24 @@ pub(crate) fn owner(owner: &WorkerOwner) -> Result<()> {
     name("worker credential", &owner.credential)
 }
 
+/// A worker's registration, as [`crate::Store::register_worker_as`] takes it.
+pub(crate) struct Registration<'a> {
+    pub worker: WorkerId,
+    pub name: &'a str,
+    pub problems: &'a [String],
+    pub threads: u32,
+    pub owner: &'a WorkerOwner,
+}
+
+impl Registration<'_> {
+    /// Checks the credential, then the name and problems; answers the
+    /// problems encoded (a JSON array).
+    pub(crate) fn check(&self) -> Result<String> {
+        owner(self.owner)?;
+        worker(self.name, self.problems)
+    }
+}
+
 /// Largest fair-share weight.
 pub(crate) const MAX_WEIGHT: u32 = 1000;
 
@@ -259,8 +277,10 @@ pub(crate) fn report(items: &[ReportItem]) -> Result<Vec<EncodedResult>> {
         .collect()
 }
 
-/// Checks an advance request before the transaction.
+/// An advance request, checked before the transaction.
 pub(crate) struct EncodedAdvance<'a> {
+    /// The request as given.
+    pub advance: &'a Advance,
     pub front: String,
     /// Points of the front (an array; anything else counts 0).
     pub front_size: i64,
@@ -306,6 +326,7 @@ pub(crate) fn advance(advance: &Advance) -> Result<EncodedAdvance<'_>> {
         AdvanceTo::Complete => (&[][..], true),
     };
     Ok(EncodedAdvance {
+        advance,
         front: to_json(&stats.front),
         front_size: stats
             .front

@@ -267,6 +267,29 @@ macro_rules! dispatch {
     }};
 }
 
+/// The [`Store`] methods that are one engine call: each is its signature
+/// (`-> T` standing for `-> Result<T>`), with `=> method(args)` when the
+/// engine method has another name or takes other arguments (else it is the
+/// method of the same name, given the arguments as they came).
+macro_rules! forward {
+    (@call $self:ident, $name:ident($($arg:ident),*)) => {
+        dispatch!($self.$name($($arg),*))
+    };
+    (@call $self:ident, $name:ident($($arg:ident),*) => $method:ident($($call:expr),*)) => {
+        dispatch!($self.$method($($call),*))
+    };
+    ($(
+        $(#[$attr:meta])*
+        fn $name:ident(&self $(, $arg:ident: $ty:ty)* $(,)?) -> $out:ty
+            $(=> $method:ident($($call:expr),* $(,)?))?;
+    )*) => {$(
+        $(#[$attr])*
+        pub async fn $name(&self $(, $arg: $ty)*) -> Result<$out> {
+            forward!(@call self, $name($($arg),*) $(=> $method($($call),*))?)
+        }
+    )*};
+}
+
 impl Store {
     /// Opens the database named by `url` and brings its schema up to date.
     ///
@@ -308,110 +331,73 @@ impl Store {
 
     // ---- laps ------------------------------------------------------------------
 
-    /// A new lap of `team`, queued at version 0.
-    pub async fn create_lap(&self, team: TeamId, lap: &NewLap, now: i64) -> Result<LapRecord> {
-        dispatch!(self.create_lap(team, lap, now))
-    }
+    forward! {
+        /// A new lap of `team`, queued at version 0.
+        fn create_lap(&self, team: TeamId, lap: &NewLap, now: i64) -> LapRecord;
 
-    /// A lap of `team` ([`StoreError::NotFound`] for another team's).
-    pub async fn get_lap(&self, team: TeamId, id: LapId) -> Result<LapRecord> {
-        dispatch!(self.load_lap(Some(team), id))
-    }
+        /// A lap of `team` ([`StoreError::NotFound`] for another team's).
+        fn get_lap(&self, team: TeamId, id: LapId) -> LapRecord => load_lap(Some(team), id);
 
-    /// A lap of any team (the coordinator's driver).
-    pub async fn load_lap(&self, id: LapId) -> Result<LapRecord> {
-        dispatch!(self.load_lap(None, id))
-    }
+        /// A lap of any team (the coordinator's driver).
+        fn load_lap(&self, id: LapId) -> LapRecord => load_lap(None, id);
 
-    /// A team's laps (every team's with `None`), oldest first.
-    pub async fn list_laps(&self, team: Option<TeamId>) -> Result<Vec<LapRecord>> {
-        dispatch!(self.list_laps(team))
-    }
+        /// A team's laps (every team's with `None`), oldest first.
+        fn list_laps(&self, team: Option<TeamId>) -> Vec<LapRecord>;
 
-    /// The laps queued or running, oldest first.
-    pub async fn laps_to_drive(&self) -> Result<Vec<LapId>> {
-        dispatch!(self.laps_to_drive())
-    }
+        /// The laps queued or running, oldest first.
+        fn laps_to_drive(&self) -> Vec<LapId>;
 
-    /// Writes a lap's status, state, result and failure if it is still at
-    /// `expected_version` (then bumps it); `false` if another writer came first.
-    pub async fn update_lap(
-        &self,
-        id: LapId,
-        expected_version: i64,
-        update: &LapUpdate,
-        now: i64,
-    ) -> Result<bool> {
-        dispatch!(self.update_lap(id, expected_version, update, now))
-    }
+        /// Writes a lap's status, state, result and failure if it is still at
+        /// `expected_version` (then bumps it); `false` if another writer came first.
+        fn update_lap(
+            &self,
+            id: LapId,
+            expected_version: i64,
+            update: &LapUpdate,
+            now: i64,
+        ) -> bool;
 
-    /// Moves a lap of `team` to `to` if [`JobStatus::can_become`] allows it
-    /// (bumping its version); the same status is no change.
-    pub async fn set_lap_status(
-        &self,
-        team: TeamId,
-        id: LapId,
-        to: JobStatus,
-        now: i64,
-    ) -> Result<LapRecord> {
-        dispatch!(self.set_lap_status(team, id, to, now))
+        /// Moves a lap of `team` to `to` if [`JobStatus::can_become`] allows it
+        /// (bumping its version); the same status is no change.
+        fn set_lap_status(&self, team: TeamId, id: LapId, to: JobStatus, now: i64) -> LapRecord;
     }
 
     // ---- teams and tokens -------------------------------------------------
 
-    /// A new team. [`StoreError::Conflict`] if the name is taken.
-    pub async fn create_team(&self, name: &str, now: i64) -> Result<Team> {
-        dispatch!(self.create_team(name, now))
-    }
+    forward! {
+        /// A new team. [`StoreError::Conflict`] if the name is taken.
+        fn create_team(&self, name: &str, now: i64) -> Team;
 
-    pub async fn get_team(&self, id: TeamId) -> Result<Team> {
-        dispatch!(self.get_team(id))
-    }
+        fn get_team(&self, id: TeamId) -> Team;
 
-    /// Every team, by name.
-    pub async fn list_teams(&self) -> Result<Vec<Team>> {
-        dispatch!(self.list_teams())
-    }
+        /// Every team, by name.
+        fn list_teams(&self) -> Vec<Team>;
 
-    /// A new bearer token. The returned secret is not stored (only its
-    /// SHA-256 is) and cannot be recovered: show it once.
-    pub async fn create_token(&self, team: TeamId, spec: &TokenSpec, now: i64) -> Result<NewToken> {
-        dispatch!(self.create_token(team, spec, now))
-    }
+        /// A new bearer token. The returned secret is not stored (only its
+        /// SHA-256 is) and cannot be recovered: show it once.
+        fn create_token(&self, team: TeamId, spec: &TokenSpec, now: i64) -> NewToken;
 
-    /// The team and role of a presented secret; `None` for unknown, revoked
-    /// or expired (at `now`) secrets.
-    pub async fn authenticate(&self, secret: &str, now: i64) -> Result<Option<TokenInfo>> {
-        dispatch!(self.authenticate(secret, now))
-    }
+        /// The team and role of a presented secret; `None` for unknown, revoked
+        /// or expired (at `now`) secrets.
+        fn authenticate(&self, secret: &str, now: i64) -> Option<TokenInfo>;
 
-    /// Records that the token was used at `now`, to the minute: a token
-    /// last marked less than [`TOKEN_USE_RESOLUTION_MS`] ago is left as it
-    /// is (one write per token and minute at most).
-    pub async fn touch_token(&self, token: TokenId, now: i64) -> Result<()> {
-        dispatch!(self.touch_token(token, now))
-    }
+        /// Records that the token was used at `now`, to the minute: a token
+        /// last marked less than [`TOKEN_USE_RESOLUTION_MS`] ago is left as it
+        /// is (one write per token and minute at most).
+        fn touch_token(&self, token: TokenId, now: i64) -> ();
 
-    /// Revokes a token of `team` (`None`: of any team); again: no error.
-    pub async fn revoke_token(
-        &self,
-        team: Option<TeamId>,
-        token: TokenId,
-        now: i64,
-    ) -> Result<TokenRecord> {
-        dispatch!(self.revoke_token(team, token, now))
-    }
+        /// Revokes a token of `team` (`None`: of any team); again: no error.
+        fn revoke_token(&self, team: Option<TeamId>, token: TokenId, now: i64) -> TokenRecord;
 
-    /// The tokens of `team` (`None`: of every team), oldest first.
-    pub async fn list_tokens(&self, team: Option<TeamId>) -> Result<Vec<TokenRecord>> {
-        dispatch!(self.list_tokens(team))
+        /// The tokens of `team` (`None`: of every team), oldest first.
+        fn list_tokens(&self, team: Option<TeamId>) -> Vec<TokenRecord>;
     }
 
     // ---- team limits ----------------------------------------------------------
 
-    /// A team with its weight, limits (defaults where none is set) and usage.
-    pub async fn team_record(&self, team: TeamId) -> Result<TeamRecord> {
-        dispatch!(self.team_record(team))
+    forward! {
+        /// A team with its weight, limits (defaults where none is set) and usage.
+        fn team_record(&self, team: TeamId) -> TeamRecord;
     }
 
     /// Changes a team's weight and limits (`None` fields stay); answers the
@@ -421,11 +407,11 @@ impl Store {
         dispatch!(self.set_team_limits(team, update))
     }
 
-    /// Marks `team` as the fleet's (the admin team): results its workers
-    /// report serve every team's jobs from the evaluation cache. One team
-    /// holds the mark at a time.
-    pub async fn set_fleet_team(&self, team: TeamId) -> Result<()> {
-        dispatch!(self.set_fleet_team(team))
+    forward! {
+        /// Marks `team` as the fleet's (the admin team): results its workers
+        /// report serve every team's jobs from the evaluation cache. One team
+        /// holds the mark at a time.
+        fn set_fleet_team(&self, team: TeamId) -> ();
     }
 
     // ---- jobs ---------------------------------------------------------------
@@ -446,61 +432,51 @@ impl Store {
         Ok(dispatch!(self.create_job(team, job, candidates, None, now))?.0)
     }
 
-    /// [`Store::create_job`] for a job that starts at once (status running):
-    /// its first generation is leased to the `handout`'s waiting workers as
-    /// it is written. Answers the job and one lease (or `None`) per ask.
-    pub async fn create_started_job(
-        &self,
-        team: TeamId,
-        job: &NewJob,
-        candidates: &[NewCandidate],
-        handout: Handout<'_>,
-        now: i64,
-    ) -> Result<(Job, Vec<Option<Lease>>)> {
-        dispatch!(self.create_job(team, job, candidates, Some(handout), now))
-    }
+    forward! {
+        /// [`Store::create_job`] for a job that starts at once (status running):
+        /// its first generation is leased to the `handout`'s waiting workers as
+        /// it is written. Answers the job and one lease (or `None`) per ask.
+        fn create_started_job(
+            &self,
+            team: TeamId,
+            job: &NewJob,
+            candidates: &[NewCandidate],
+            handout: Handout<'_>,
+            now: i64,
+        ) -> (Job, Vec<Option<Lease>>) => create_job(team, job, candidates, Some(handout), now);
 
-    /// One of the team's jobs; another team's job is [`StoreError::NotFound`].
-    /// (Without its optimiser state: `state` is `None`.)
-    pub async fn get_job(&self, team: TeamId, id: JobId) -> Result<Job> {
-        dispatch!(self.get_job(Some(team), id, false))
-    }
+        /// One of the team's jobs; another team's job is [`StoreError::NotFound`].
+        /// (Without its optimiser state: `state` is `None`.)
+        fn get_job(&self, team: TeamId, id: JobId) -> Job => get_job(Some(team), id, false);
 
-    /// Any team's job (without its optimiser state): for the coordinator's
-    /// own use, not for user requests.
-    pub async fn load_job(&self, id: JobId) -> Result<Job> {
-        dispatch!(self.get_job(None, id, false))
-    }
+        /// Any team's job (without its optimiser state): for the coordinator's
+        /// own use, not for user requests.
+        fn load_job(&self, id: JobId) -> Job => get_job(None, id, false);
 
-    /// [`Store::load_job`] with the optimiser state (megabytes for a large
-    /// population): for the driver's advance.
-    pub async fn load_job_with_state(&self, id: JobId) -> Result<Job> {
-        dispatch!(self.get_job(None, id, true))
-    }
+        /// [`Store::load_job`] with the optimiser state (megabytes for a large
+        /// population): for the driver's advance.
+        fn load_job_with_state(&self, id: JobId) -> Job => get_job(None, id, true);
 
-    /// The team's jobs with one of `statuses` (all if empty), newest first.
-    pub async fn list_jobs(&self, team: TeamId, statuses: &[JobStatus]) -> Result<Vec<JobSummary>> {
-        dispatch!(self.list_jobs(Some(team), statuses))
-    }
+        /// The team's jobs with one of `statuses` (all if empty), newest first.
+        fn list_jobs(&self, team: TeamId, statuses: &[JobStatus]) -> Vec<JobSummary>
+            => list_jobs(Some(team), statuses);
 
-    /// Every team's jobs with one of `statuses` (all if empty), newest first.
-    pub async fn list_all_jobs(&self, statuses: &[JobStatus]) -> Result<Vec<JobSummary>> {
-        dispatch!(self.list_jobs(None, statuses))
-    }
+        /// Every team's jobs with one of `statuses` (all if empty), newest first.
+        fn list_all_jobs(&self, statuses: &[JobStatus]) -> Vec<JobSummary>
+            => list_jobs(None, statuses);
 
-    /// Moves one of the team's jobs to `to` if its status is one of `from`;
-    /// returns the status it had. Every pair in `from × {to}` must be legal
-    /// ([`JobStatus::can_become`]); otherwise, or when the job is in none of
-    /// `from`, [`StoreError::InvalidTransition`].
-    pub async fn set_status(
-        &self,
-        team: TeamId,
-        id: JobId,
-        from: &[JobStatus],
-        to: JobStatus,
-        now: i64,
-    ) -> Result<JobStatus> {
-        dispatch!(self.change_status(Some(team), id, from, to, None, now))
+        /// Moves one of the team's jobs to `to` if its status is one of `from`;
+        /// returns the status it had. Every pair in `from × {to}` must be legal
+        /// ([`JobStatus::can_become`]); otherwise, or when the job is in none of
+        /// `from`, [`StoreError::InvalidTransition`].
+        fn set_status(
+            &self,
+            team: TeamId,
+            id: JobId,
+            from: &[JobStatus],
+            to: JobStatus,
+            now: i64,
+        ) -> JobStatus => change_status(Some(team), id, from, to, None, now);
     }
 
     /// [`Store::set_status`] for a user action (start, pause, resume, cancel).
@@ -515,12 +491,12 @@ impl Store {
             .await
     }
 
-    /// Deletes one of the team's finished (completed, cancelled or failed)
-    /// jobs with its candidates and history: what frees its share of the
-    /// team's stored evaluations. A job not finished is
-    /// [`StoreError::InvalidTransition`]-like [`StoreError::Conflict`].
-    pub async fn delete_job(&self, team: TeamId, id: JobId) -> Result<()> {
-        dispatch!(self.delete_job(team, id))
+    forward! {
+        /// Deletes one of the team's finished (completed, cancelled or failed)
+        /// jobs with its candidates and history: what frees its share of the
+        /// team's stored evaluations. A job not finished is
+        /// [`StoreError::InvalidTransition`]-like [`StoreError::Conflict`].
+        fn delete_job(&self, team: TeamId, id: JobId) -> ();
     }
 
     /// Marks a non-terminal job failed with a reason (the coordinator's call,
@@ -539,32 +515,24 @@ impl Store {
 
     // ---- candidates and generations ----------------------------------------
 
-    /// The results of a generation, by candidate id, once every candidate of it
-    /// is done; `None` while some are not (or the generation has none).
-    pub async fn generation_results(
-        &self,
-        job: JobId,
-        generation: i64,
-    ) -> Result<Option<Vec<(u64, Value)>>> {
-        dispatch!(self.generation_results(job, generation))
-    }
+    forward! {
+        /// The results of a generation, by candidate id, once every candidate of it
+        /// is done; `None` while some are not (or the generation has none).
+        fn generation_results(&self, job: JobId, generation: i64) -> Option<Vec<(u64, Value)>>;
 
-    /// Running jobs whose current generation is fully evaluated, oldest first:
-    /// what the coordinator should advance (also after a restart).
-    pub async fn jobs_ready_to_advance(&self) -> Result<Vec<JobId>> {
-        dispatch!(self.jobs_ready_to_advance())
-    }
+        /// Running jobs whose current generation is fully evaluated, oldest first:
+        /// what the coordinator should advance (also after a restart).
+        fn jobs_ready_to_advance(&self) -> Vec<JobId>;
 
-    /// Stores a result the coordinator found itself for a pending candidate.
-    /// [`StoreError::Conflict`] if the candidate is leased or done.
-    pub async fn mark_done(
-        &self,
-        job: JobId,
-        candidate: u64,
-        result: &Value,
-        now: i64,
-    ) -> Result<MarkDoneOutcome> {
-        dispatch!(self.mark_done(job, candidate, result, now))
+        /// Stores a result the coordinator found itself for a pending candidate.
+        /// [`StoreError::Conflict`] if the candidate is leased or done.
+        fn mark_done(
+            &self,
+            job: JobId,
+            candidate: u64,
+            result: &Value,
+            now: i64,
+        ) -> MarkDoneOutcome;
     }
 
     /// Moves a job past a fully evaluated generation, exactly once: a
@@ -580,7 +548,10 @@ impl Store {
         advance: &Advance,
         now: i64,
     ) -> Result<AdvanceOutcome> {
-        Ok(dispatch!(self.advance_generation(job, advance, Handout::NONE, now))?.0)
+        Ok(self
+            .advance_generation_with(job, advance, Handout::NONE, now)
+            .await?
+            .0)
     }
 
     /// [`Store::advance_generation`] that leases the new generation's
@@ -595,47 +566,28 @@ impl Store {
         handout: Handout<'_>,
         now: i64,
     ) -> Result<(AdvanceOutcome, Vec<Option<Lease>>)> {
-        dispatch!(self.advance_generation(job, advance, handout, now))
+        let encoded = checks::advance(advance)?;
+        dispatch!(self.advance_generation(job, &encoded, handout, now))
     }
 
-    /// One candidate of a job (any generation: candidates are kept for the
-    /// job's life); `None` when the job has no such candidate. Not team
-    /// scoped: the caller has already found the job in its team.
-    pub async fn candidate(
-        &self,
-        job: JobId,
-        candidate_id: u64,
-    ) -> Result<Option<CandidateRecord>> {
-        dispatch!(self.candidate(job, candidate_id))
-    }
+    forward! {
+        /// One candidate of a job (any generation: candidates are kept for the
+        /// job's life); `None` when the job has no such candidate. Not team
+        /// scoped: the caller has already found the job in its team.
+        fn candidate(&self, job: JobId, candidate_id: u64) -> Option<CandidateRecord>;
 
-    /// The job's history, oldest generation first.
-    pub async fn history(&self, team: TeamId, job: JobId) -> Result<Vec<GenerationRecord>> {
-        dispatch!(self.history(team, job))
-    }
+        /// The job's history, oldest generation first.
+        fn history(&self, team: TeamId, job: JobId) -> Vec<GenerationRecord>;
 
-    /// The job's history without the fronts, oldest generation first: what
-    /// a convergence chart needs, at a small fraction of the reading.
-    pub async fn history_summary(
-        &self,
-        team: TeamId,
-        job: JobId,
-    ) -> Result<Vec<GenerationSummary>> {
-        dispatch!(self.history_summary(team, job))
-    }
+        /// The job's history without the fronts, oldest generation first: what
+        /// a convergence chart needs, at a small fraction of the reading.
+        fn history_summary(&self, team: TeamId, job: JobId) -> Vec<GenerationSummary>;
 
-    /// The latest history row, front included; `None` before the first advance.
-    pub async fn latest_generation(
-        &self,
-        team: TeamId,
-        job: JobId,
-    ) -> Result<Option<GenerationRecord>> {
-        dispatch!(self.latest_generation(team, job))
-    }
+        /// The latest history row, front included; `None` before the first advance.
+        fn latest_generation(&self, team: TeamId, job: JobId) -> Option<GenerationRecord>;
 
-    /// The front of the latest history row; `None` before the first advance.
-    pub async fn front(&self, team: TeamId, job: JobId) -> Result<Option<Value>> {
-        dispatch!(self.front(team, job))
+        /// The front of the latest history row; `None` before the first advance.
+        fn front(&self, team: TeamId, job: JobId) -> Option<Value>;
     }
 
     // ---- leases and reports -------------------------------------------------
@@ -675,18 +627,18 @@ impl Store {
         dispatch!(self.lease_batch(ask, lease_ms, now))
     }
 
-    /// Serves many workers' asks at once: one transaction, a few statements,
-    /// one commit — a herd of long-polling workers woken by a new generation
-    /// costs about what one lease does. Asks are served in order; each answer
-    /// is what [`Store::lease_batch_for`] would have given it at that point
-    /// (`Err(NotFound)` for an unknown worker). An invalid ask fails the call.
-    pub async fn lease_many(
-        &self,
-        asks: &[LeaseAsk],
-        lease_ms: i64,
-        now: i64,
-    ) -> Result<Vec<Result<Option<Lease>>>> {
-        dispatch!(self.lease_many(asks, lease_ms, now))
+    forward! {
+        /// Serves many workers' asks at once: one transaction, a few statements,
+        /// one commit — a herd of long-polling workers woken by a new generation
+        /// costs about what one lease does. Asks are served in order; each answer
+        /// is what [`Store::lease_batch_for`] would have given it at that point
+        /// (`Err(NotFound)` for an unknown worker). An invalid ask fails the call.
+        fn lease_many(
+            &self,
+            asks: &[LeaseAsk],
+            lease_ms: i64,
+            now: i64,
+        ) -> Vec<Result<Option<Lease>>>;
     }
 
     /// Moves the lease's deadline to `now + lease_ms` (never earlier than it
@@ -703,16 +655,14 @@ impl Store {
         dispatch!(self.extend_lease((lease, worker), until, now))
     }
 
-    /// Hands the lease's unreported candidates back (pending); returns how
-    /// many. Releasing a lease that is no longer active returns 0.
-    pub async fn release_lease(&self, lease: LeaseId, worker: WorkerId, now: i64) -> Result<u64> {
-        dispatch!(self.release_lease(lease, worker, now))
-    }
+    forward! {
+        /// Hands the lease's unreported candidates back (pending); returns how
+        /// many. Releasing a lease that is no longer active returns 0.
+        fn release_lease(&self, lease: LeaseId, worker: WorkerId, now: i64) -> u64;
 
-    /// Puts the candidates of every active lease whose deadline is `<= now`
-    /// back to pending; returns how many leases expired.
-    pub async fn expire_leases(&self, now: i64) -> Result<u64> {
-        dispatch!(self.expire_leases(now))
+        /// Puts the candidates of every active lease whose deadline is `<= now`
+        /// back to pending; returns how many leases expired.
+        fn expire_leases(&self, now: i64) -> u64;
     }
 
     /// Stores a worker's results under its lease, exactly once (see the crate
@@ -729,38 +679,27 @@ impl Store {
         dispatch!(self.report((lease, worker, &encoded), now))
     }
 
-    /// Many reports at once, each answered as [`Store::report`] would have
-    /// answered it at that point, in order. They share one transaction on
-    /// both engines: decided one by one against one read of their leases and
-    /// candidates (a refused report writes nothing), the accepted ones
-    /// written with one statement per table. On PostgreSQL the leases are
-    /// locked first, in id order, and the job rows last.
-    pub async fn report_many(
-        &self,
-        reports: &[ReportAsk],
-        now: i64,
-    ) -> Result<Vec<Result<ReportOutcome>>> {
-        dispatch!(self.report_many(reports, now))
-    }
+    forward! {
+        /// Many reports at once, each answered as [`Store::report`] would have
+        /// answered it at that point, in order. They share one transaction on
+        /// both engines: decided one by one against one read of their leases and
+        /// candidates (a refused report writes nothing), the accepted ones
+        /// written with one statement per table. On PostgreSQL the leases are
+        /// locked first, in id order, and the job rows last.
+        fn report_many(&self, reports: &[ReportAsk], now: i64) -> Vec<Result<ReportOutcome>>;
 
-    /// Deletes finished (not active) leases created before `before`; returns
-    /// how many. A report under a purged lease is then `LeaseNotHeld`.
-    pub async fn purge_leases(&self, before: i64) -> Result<u64> {
-        dispatch!(self.purge_leases(before))
+        /// Deletes finished (not active) leases created before `before`; returns
+        /// how many. A report under a purged lease is then `LeaseNotHeld`.
+        fn purge_leases(&self, before: i64) -> u64;
     }
 
     // ---- evaluation cache ---------------------------------------------------
 
-    /// A cached result for (problem hash, x hash) (see [`json_hash`]) that
-    /// may serve a job of `team`: produced by a worker of that team or of
-    /// the fleet team ([`Store::set_fleet_team`]).
-    pub async fn cached_result(
-        &self,
-        team: TeamId,
-        problem_hash: &str,
-        x_hash: &str,
-    ) -> Result<Option<Value>> {
-        dispatch!(self.cached_result(team, problem_hash, x_hash))
+    forward! {
+        /// A cached result for (problem hash, x hash) (see [`json_hash`]) that
+        /// may serve a job of `team`: produced by a worker of that team or of
+        /// the fleet team ([`Store::set_fleet_team`]).
+        fn cached_result(&self, team: TeamId, problem_hash: &str, x_hash: &str) -> Option<Value>;
     }
 
     // ---- workers ------------------------------------------------------------
@@ -792,41 +731,31 @@ impl Store {
         owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
-        checks::owner(owner)?;
-        dispatch!(self.register_worker_as(worker, name, problems, threads, owner, now))
+        let registration = checks::Registration {
+            worker,
+            name,
+            problems,
+            threads,
+            owner,
+        };
+        dispatch!(self.register_worker(&registration, now))
     }
 
-    /// Removes a cleanly stopped worker of `owner` (and its finished
-    /// leases). [`StoreError::NotFound`] for an unknown or another
-    /// credential's worker, [`StoreError::Conflict`] while it holds a lease.
-    pub async fn deregister_worker(
-        &self,
-        worker: WorkerId,
-        owner: &WorkerOwner,
-        now: i64,
-    ) -> Result<()> {
-        dispatch!(self.deregister_worker(worker, owner, now))
-    }
+    forward! {
+        /// Removes a cleanly stopped worker of `owner` (and its finished
+        /// leases). [`StoreError::NotFound`] for an unknown or another
+        /// credential's worker, [`StoreError::Conflict`] while it holds a lease.
+        fn deregister_worker(&self, worker: WorkerId, owner: &WorkerOwner, now: i64) -> ();
 
-    /// One worker (alive when seen within `alive_window_ms` before `now`).
-    pub async fn worker(
-        &self,
-        worker: WorkerId,
-        now: i64,
-        alive_window_ms: i64,
-    ) -> Result<Option<WorkerInfo>> {
-        dispatch!(self.worker(worker, now, alive_window_ms))
-    }
+        /// One worker (alive when seen within `alive_window_ms` before `now`).
+        fn worker(&self, worker: WorkerId, now: i64, alive_window_ms: i64) -> Option<WorkerInfo>;
 
-    /// Records that the worker is alive.
-    pub async fn heartbeat(&self, worker: WorkerId, now: i64) -> Result<()> {
-        dispatch!(self.heartbeat(worker, now))
-    }
+        /// Records that the worker is alive.
+        fn heartbeat(&self, worker: WorkerId, now: i64) -> ();
 
-    /// Every worker, most recently seen first; alive when seen within
-    /// `alive_window_ms` before `now`.
-    pub async fn list_workers(&self, now: i64, alive_window_ms: i64) -> Result<Vec<WorkerInfo>> {
-        dispatch!(self.list_workers(now, alive_window_ms))
+        /// Every worker, most recently seen first; alive when seen within
+        /// `alive_window_ms` before `now`.
+        fn list_workers(&self, now: i64, alive_window_ms: i64) -> Vec<WorkerInfo>;
     }
 
     // ---- metrics ------------------------------------------------------------
@@ -851,9 +780,9 @@ impl Store {
         Ok(self.metrics(0, 0).await?.evaluations_total)
     }
 
-    /// All the figures in one read.
-    pub async fn metrics(&self, now: i64, alive_window_ms: i64) -> Result<Metrics> {
-        dispatch!(self.metrics(now, alive_window_ms))
+    forward! {
+        /// All the figures in one read.
+        fn metrics(&self, now: i64, alive_window_ms: i64) -> Metrics;
     }
 
     /// How many jobs of every team are in each status (every status listed,
@@ -872,18 +801,12 @@ impl Store {
 
     // ---- coordinator roles ----------------------------------------------------
 
-    /// Claims or renews `role` for `holder` until `now + ttl_ms`: `true`
-    /// when `holder` has it now (it held it already, or the previous
-    /// holder's claim ran out), `false` while another holder's claim runs.
-    /// One coordinator of a fleet holds a role at a time; see
-    /// `migrations/*/00*_coordinator_roles.sql`.
-    pub async fn claim_role(
-        &self,
-        role: &str,
-        holder: &str,
-        ttl_ms: i64,
-        now: i64,
-    ) -> Result<bool> {
-        dispatch!(self.claim_role(role, holder, ttl_ms, now))
+    forward! {
+        /// Claims or renews `role` for `holder` until `now + ttl_ms`: `true`
+        /// when `holder` has it now (it held it already, or the previous
+        /// holder's claim ran out), `false` while another holder's claim runs.
+        /// One coordinator of a fleet holds a role at a time; see
+        /// `migrations/*/00*_coordinator_roles.sql`.
+        fn claim_role(&self, role: &str, holder: &str, ttl_ms: i64, now: i64) -> bool;
     }
 }

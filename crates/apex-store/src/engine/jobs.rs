@@ -302,11 +302,11 @@ shared_impl! {
     pub(crate) async fn advance_generation(
         &self,
         job: JobId,
-        advance: &Advance,
+        encoded: &checks::EncodedAdvance<'_>,
         handout: Handout<'_>,
         now: i64,
     ) -> Result<(AdvanceOutcome, Vec<Option<Lease>>)> {
-        let encoded = checks::advance(advance)?;
+        let advance = encoded.advance;
         let mut tx = self.begin().await?;
         // The row lock (SQLite: the write lock) makes concurrent advances of
         // one job take turns; the second one then sees the first one's

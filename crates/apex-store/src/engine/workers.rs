@@ -31,16 +31,9 @@ shared_impl! {
 
     // ---- workers ------------------------------------------------------------
 
-    pub(crate) async fn register_worker_as(
-        &self,
-        worker: WorkerId,
-        name: &str,
-        problems: &[String],
-        threads: u32,
-        owner: &WorkerOwner,
-        now: i64,
-    ) -> Result<WorkerId> {
-        let problems = checks::worker(name, problems)?;
+    pub(crate) async fn register_worker(&self, registration: &checks::Registration<'_>, now: i64) -> Result<WorkerId> {
+        let problems = registration.check()?;
+        let checks::Registration { worker, name, threads, owner, .. } = *registration;
         let mut w = self.begin_one().await?;
         // A known id of the same credential: a new session of that worker
         // (counts start again); of another credential: refused.
