@@ -609,8 +609,9 @@ impl<'a> Cluster<'a> {
         }
     }
 
-    /// SIGTERM to a worker; its "reports refused" count from the final line.
-    fn stop_worker(&mut self, name: &str) -> u64 {
+    /// SIGTERM to a worker; its "reports refused" and "leases lost" counts
+    /// from the final line.
+    fn stop_worker(&mut self, name: &str) -> (u64, u64) {
         let p = self.proc(name);
         p.signal("TERM");
         let status = p.wait_exit(Duration::from_secs(10));
@@ -619,13 +620,18 @@ impl<'a> Cluster<'a> {
             self.fail(&format!("{name} did not stop on SIGTERM in 10 s"));
         }
         let line = log.lines().rev().find(|l| l.starts_with("worker stopped:"));
-        line.and_then(|l| {
-            l.split(", ")
-                .find(|part| part.ends_with("reports refused"))
-                .and_then(|part| part.split_whitespace().next())
-                .and_then(|n| n.parse().ok())
-        })
-        .unwrap_or_else(|| self.fail(&format!("{name}: no final statistics line")))
+        let count = |what: &str| {
+            line.and_then(|l| {
+                l.split(", ")
+                    .find(|part| part.ends_with(what))
+                    .and_then(|part| part.split_whitespace().next())
+                    .and_then(|n| n.parse().ok())
+            })
+        };
+        match (count("reports refused"), count("leases lost")) {
+            (Some(refused), Some(lost)) => (refused, lost),
+            _ => self.fail(&format!("{name}: no final statistics line")),
+        }
     }
 }
 
@@ -790,9 +796,15 @@ fn link_cut(net: &Net, relay: &Relay, reference: &(String, Ledger)) {
             "w1 did not complete a lease after its link came back: {job}"
         ));
     }
-    let refused = c.stop_worker("w1");
-    if refused == 0 {
-        c.fail("w1's late report was not refused (0 reports refused)");
+    // The lease that expired while w1 was cut off is never accepted (the
+    // ledger above holds exactly-once): either w1 reported it late and was
+    // refused, or a heartbeat told it the lease was gone first and it
+    // abandoned it. Which one depends on whether that batch was finished when
+    // the link came back: a pipelined worker may hold the next lease behind
+    // the one it runs.
+    let (refused, lost) = c.stop_worker("w1");
+    if refused + lost == 0 {
+        c.fail("w1's expired lease was neither refused nor abandoned (0 reports refused, 0 leases lost)");
     }
     for w in ["w2", "w3"] {
         c.stop_worker(w);

@@ -112,12 +112,13 @@ pub fn run(args: WorkerArgs) -> CliResult {
             other => CliError::Runtime(anyhow!(other)),
         })?;
     eprintln!(
-        "worker stopped: {} leases, {} evaluations, {} results accepted, {} reports refused, {} leases released",
+        "worker stopped: {} leases, {} evaluations, {} results accepted, {} reports refused, {} leases released, {} leases lost",
         stats.leases,
         stats.evaluations,
         stats.results_accepted,
         stats.reports_refused,
-        stats.releases
+        stats.releases,
+        stats.leases_lost
     );
     Ok(())
 }
