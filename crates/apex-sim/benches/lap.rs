@@ -4,34 +4,24 @@
 //! the edges, its geometry, both QSS profiles).
 //!
 //! `cargo bench -p apex-sim --bench lap`
-use apex_sim::circuit::{Circuit, ReferenceLine};
-use apex_sim::closed_loop::ClosedLoopFile;
-use apex_sim::envelope::Envelope;
+#[path = "../examples/shared/mod.rs"]
+mod shared;
+
+use apex_sim::circuit::Circuit;
 use apex_sim::lap::{drive_lap, LapPlan};
 use apex_sim::qss::{self, Ends, EnvelopeUse};
-use apex_sim::{Scenario, SimConfig};
+use apex_sim::SimConfig;
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
-fn read(name: &str) -> String {
-    let path = format!(
-        "{}/../../data/tracks/racetrack-database/{name}",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
-}
-
 fn lap(c: &mut Criterion) {
-    let circuit = Circuit::from_csv("BrandsHatch.csv", &read("BrandsHatch.csv")).unwrap();
-    let line = ReferenceLine::from_raceline_csv(
-        &circuit,
-        "BrandsHatch_raceline.csv",
-        &read("BrandsHatch_raceline.csv"),
-    )
-    .unwrap();
-    let vehicle = Scenario::baseline().vehicle;
-    let driver = ClosedLoopFile::builtin();
-    let envelope = Envelope::measure(&vehicle, circuit.environment()).unwrap();
-    let plan = LapPlan::new(&circuit, &line, &vehicle, &envelope, &driver).unwrap();
+    let shared::BrandsHatch {
+        circuit,
+        line,
+        vehicle,
+        driver,
+        envelope,
+        plan,
+    } = shared::BrandsHatch::prepare().expect("Brands Hatch prepares");
     let config = SimConfig::default();
     let mut g = c.benchmark_group("brands_hatch");
     g.sample_size(20);
@@ -63,7 +53,7 @@ fn lap(c: &mut Criterion) {
         b.iter(|| black_box(LapPlan::new(&circuit, &line, &vehicle, &envelope, &driver).unwrap()))
     });
     g.bench_function("circuit_import", |b| {
-        let text = read("BrandsHatch.csv");
+        let text = shared::read("BrandsHatch.csv").expect("the shipped circuit");
         b.iter(|| {
             black_box(
                 Circuit::from_csv("BrandsHatch.csv", &text)

@@ -6,11 +6,10 @@
 //! ```text
 //! cargo run --release -p apex-sim --example digest
 //! ```
-use apex_sim::circuit::{Circuit, ReferenceLine};
-use apex_sim::closed_loop::ClosedLoopFile;
-use apex_sim::envelope::Envelope;
-use apex_sim::lap::{drive_lap, LapPlan};
-use apex_sim::{Scenario, SimConfig};
+mod shared;
+
+use apex_sim::lap::drive_lap;
+use apex_sim::{Scenario, SimConfig, SimResult};
 
 /// FNV-1a over the `Debug` text (`{:?}` of an `f64` round-trips its bits).
 fn digest(text: &str) -> String {
@@ -22,12 +21,13 @@ fn digest(text: &str) -> String {
     format!("{h:016x} ({} bytes)", text.len())
 }
 
-fn read(name: &str) -> Result<String, String> {
-    let path = format!(
-        "{}/../../data/tracks/racetrack-database/{name}",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))
+/// One run's summary, splits and end state (as text and as bits), as digests.
+fn print_digests(name: &str, run: &SimResult) {
+    println!("{name} summary: {}", digest(&format!("{:?}", run.summary)));
+    println!("{name} splits:  {}", digest(&format!("{:?}", run.splits)));
+    println!("{name} end:     {}", digest(&format!("{:?}", run.end)));
+    let bits: Vec<u64> = run.end.state.iter().map(|x| x.to_bits()).collect();
+    println!("{name} end bits: {}", digest(&format!("{bits:x?}")));
 }
 
 fn main() -> Result<(), String> {
@@ -52,28 +52,12 @@ fn main() -> Result<(), String> {
         run.trace.len(),
         digest(&format!("{:?}", run.trace))
     );
-    println!("corner summary: {}", digest(&format!("{:?}", run.summary)));
-    println!("corner splits:  {}", digest(&format!("{:?}", run.splits)));
-    println!("corner end:     {}", digest(&format!("{:?}", run.end)));
-    let bits: Vec<u64> = run.end.state.iter().map(|x| x.to_bits()).collect();
-    println!("corner end bits: {}", digest(&format!("{bits:x?}")));
+    print_digests("corner", &run);
 
     // Brands Hatch, as examples/flying_lap.rs drives it.
-    let circuit = Circuit::from_csv("BrandsHatch.csv", &read("BrandsHatch.csv")?)
-        .map_err(|e| e.to_string())?;
-    let line = ReferenceLine::from_raceline_csv(
-        &circuit,
-        "BrandsHatch_raceline.csv",
-        &read("BrandsHatch_raceline.csv")?,
-    )
-    .map_err(|e| e.to_string())?;
-    let vehicle = Scenario::baseline().vehicle;
-    let driver = ClosedLoopFile::builtin();
-    let envelope = Envelope::measure(&vehicle, circuit.environment()).map_err(|e| e.to_string())?;
-    println!("envelope:       {}", digest(&format!("{envelope:?}")));
-    let plan =
-        LapPlan::new(&circuit, &line, &vehicle, &envelope, &driver).map_err(|e| e.to_string())?;
-    println!("plan qss lap {:?} s", plan.qss_lap_time_s());
+    let bh = shared::BrandsHatch::prepare()?;
+    println!("envelope:       {}", digest(&format!("{:?}", bh.envelope)));
+    println!("plan qss lap {:?} s", bh.plan.qss_lap_time_s());
     for (name, config) in [
         ("lap", SimConfig::default()),
         (
@@ -84,8 +68,8 @@ fn main() -> Result<(), String> {
             },
         ),
     ] {
-        let lap =
-            drive_lap(&plan, &vehicle, &envelope, &driver, &config).map_err(|e| e.to_string())?;
+        let lap = drive_lap(&bh.plan, &bh.vehicle, &bh.envelope, &bh.driver, &config)
+            .map_err(|e| e.to_string())?;
         let s = &lap.result.summary;
         println!(
             "{name}: time {:?} s ({:016x}), exit {:?} km/h, steps {}",
@@ -99,20 +83,7 @@ fn main() -> Result<(), String> {
             lap.result.trace.len(),
             digest(&format!("{:?}", lap.result.trace))
         );
-        println!(
-            "{name} summary: {}",
-            digest(&format!("{:?}", lap.result.summary))
-        );
-        println!(
-            "{name} splits:  {}",
-            digest(&format!("{:?}", lap.result.splits))
-        );
-        println!(
-            "{name} end:     {}",
-            digest(&format!("{:?}", lap.result.end))
-        );
-        let bits: Vec<u64> = lap.result.end.state.iter().map(|x| x.to_bits()).collect();
-        println!("{name} end bits: {}", digest(&format!("{bits:x?}")));
+        print_digests(name, &lap.result);
     }
     Ok(())
 }

@@ -7,45 +7,24 @@
 //! cargo build --release -p apex-sim --example flying_lap
 //! valgrind --tool=callgrind --toggle-collect='*drive_lap*' target/release/examples/flying_lap 1
 //! ```
-use apex_sim::circuit::{Circuit, ReferenceLine};
-use apex_sim::closed_loop::ClosedLoopFile;
-use apex_sim::envelope::Envelope;
-use apex_sim::lap::{drive_lap, LapPlan};
-use apex_sim::{Scenario, SimConfig};
-use std::time::{Duration, Instant};
+mod shared;
 
-fn read(name: &str) -> Result<String, String> {
-    let path = format!(
-        "{}/../../data/tracks/racetrack-database/{name}",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))
-}
+use apex_sim::lap::drive_lap;
+use apex_sim::SimConfig;
+use std::time::{Duration, Instant};
 
 fn main() -> Result<(), String> {
     let laps: u32 = match std::env::args().nth(1) {
         Some(a) => a.parse().map_err(|_| format!("laps: not a count: {a}"))?,
         None => 1,
     };
-    let circuit = Circuit::from_csv("BrandsHatch.csv", &read("BrandsHatch.csv")?)
-        .map_err(|e| e.to_string())?;
-    let line = ReferenceLine::from_raceline_csv(
-        &circuit,
-        "BrandsHatch_raceline.csv",
-        &read("BrandsHatch_raceline.csv")?,
-    )
-    .map_err(|e| e.to_string())?;
-    let vehicle = Scenario::baseline().vehicle;
-    let driver = ClosedLoopFile::builtin();
-    let envelope = Envelope::measure(&vehicle, circuit.environment()).map_err(|e| e.to_string())?;
-    let plan =
-        LapPlan::new(&circuit, &line, &vehicle, &envelope, &driver).map_err(|e| e.to_string())?;
+    let bh = shared::BrandsHatch::prepare()?;
     let config = SimConfig::default();
     let mut fastest = Duration::MAX;
     for _ in 0..laps {
         let started = Instant::now();
-        let run =
-            drive_lap(&plan, &vehicle, &envelope, &driver, &config).map_err(|e| e.to_string())?;
+        let run = drive_lap(&bh.plan, &bh.vehicle, &bh.envelope, &bh.driver, &config)
+            .map_err(|e| e.to_string())?;
         fastest = fastest.min(started.elapsed());
         let summary = &run.result.summary;
         println!(
