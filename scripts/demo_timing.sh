@@ -19,29 +19,28 @@ work=$(mktemp -d)
 up=""
 cleanup() { [ -n "$up" ] && { kill "$up" 2>/dev/null || true; wait "$up" 2>/dev/null || true; }; rm -rf "$work"; }
 trap cleanup EXIT
-now() { date +%s.%N; }
+. scripts/service_lib.sh
 
 t0=$(now)
 RAYON_NUM_THREADS=$threads "$apex" optimize --problem corner --population 100 --generations 100 \
   --seed 1 --preset gamultiobj --out "$work/local" > /dev/null
 local_wall=$(echo "$(now) - $t0" | bc -l)
 
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+port=$(free_port)
 export APEX_URL="http://127.0.0.1:$port"
 export APEX_TOKEN="demo-timing-$(date +%s%N)-0123456789abcdef"
 t0=$(now)
 APEX_ADMIN_TOKEN=$APEX_TOKEN "$apex" up --demo --data "$work/up" --bind "127.0.0.1:$port" \
   --threads "$threads" > "$work/up.log" 2>&1 &
 up=$!
-until curl -sf "$APEX_URL/readyz" > /dev/null; do sleep 0.05; done
+wait_ready
 id=""
 until [ -n "$id" ]; do
   id=$(curl -sf -H "authorization: Bearer $APEX_TOKEN" "$APEX_URL/api/v1/jobs" |
     python3 -c 'import json,sys; print(next((j["id"] for j in json.load(sys.stdin) if j["name"] == "paper-corner"), ""))')
   [ -n "$id" ] || sleep 0.05
 done
-# The event stream ends when the job does (at most 250 ms after).
-curl -sfN -H "authorization: Bearer $APEX_TOKEN" "$APEX_URL/api/v1/jobs/$id/events" > /dev/null
+wait_job_end "$id"
 up_wall=$(echo "$(now) - $t0" | bc -l)
 status=$(curl -sf -H "authorization: Bearer $APEX_TOKEN" "$APEX_URL/api/v1/jobs/$id" |
   python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')

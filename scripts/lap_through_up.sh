@@ -15,26 +15,27 @@ track=${1:-BrandsHatch}
 out=${2:-out/lap-through-up-$track}
 apex=target/release/apex
 [ -x "$apex" ] || { echo "build first: cargo build --release -p apex" >&2; exit 2; }
+. scripts/service_lib.sh
 data=$(mktemp -d)
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+port=$(free_port)
 export APEX_URL="http://127.0.0.1:$port"
 export APEX_TOKEN="lap-through-up-$(date +%s%N)-0123456789abcdef"
 APEX_ADMIN_TOKEN=$APEX_TOKEN "$apex" up --data "$data" --bind "127.0.0.1:$port" > "$data/up.log" 2>&1 &
 up=$!
 trap 'kill $up 2>/dev/null; wait $up 2>/dev/null; rm -rf "$data"' EXIT
-until curl -sf "$APEX_URL/readyz" > /dev/null; do sleep 0.2; done
+wait_ready
 cat > "$data/lap.json" <<JSON
 {"name": "$track", "problem": {"name": "section", "options": {"track": "$track"}},
  "algorithm": {"population": 30, "evaluations": 930, "seed": 1}}
 JSON
-start=$(date +%s.%N)
+start=$(now)
 id=$("$apex" lap submit "$data/lap.json" | tail -n 1)
 while :; do
   status=$("$apex" lap show "$id" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')
   case $status in completed|failed|cancelled) break ;; esac
   sleep 2
 done
-end=$(date +%s.%N)
+end=$(now)
 "$apex" lap show "$id"
 mkdir -p "$out"
 "$apex" lap result "$id" --out "$out" > /dev/null

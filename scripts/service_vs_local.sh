@@ -29,10 +29,7 @@ cleanup() {
 }
 trap cleanup EXIT
 
-now() { date +%s.%N; }
-# CPU seconds (user + system) a live process has used so far.
-cpu_of() { python3 -c "import os,sys; t=open(f'/proc/{sys.argv[1]}/stat').read().rsplit(')',1)[1].split(); print((int(t[11])+int(t[12]))/os.sysconf('SC_CLK_TCK'))" "$1"; }
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+. scripts/service_lib.sh
 job_json() {
   cat > "$work/job.json" <<JSON
 {"name": "corner-$1", "problem": {"name": "corner"},
@@ -40,15 +37,12 @@ job_json() {
 JSON
 }
 # Submits the job with $APEX_URL/$APEX_TOKEN, waits for it, writes its front as JSON to $1.
-# It waits on the job's event stream (one idle connection; the stream ends when
-# the job does, at most 250 ms after) rather than polling with a CLI process
-# every few hundred milliseconds: on a 2-core machine whose cores the
-# evaluation threads fill, a poller's own CPU would be counted against the
-# service, and the local run has none.
+# It waits on the job's event stream (`wait_job_end`: the local run has no
+# poller, so the service run has none either).
 run_job() {
   local id status
   id=$("$apex" job submit "$work/job.json" | tail -n 1)
-  curl -sfN -H "authorization: Bearer $APEX_TOKEN" "$APEX_URL/api/v1/jobs/$id/events" > "$work/events.txt"
+  wait_job_end "$id"
   status=$("$apex" job show "$id" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')
   [ "$status" = completed ] || { echo "job $id $status" >&2; exit 1; }
   "$apex" job front "$id" --json > "$1"
@@ -71,7 +65,7 @@ APEX_ADMIN_TOKEN=$APEX_TOKEN "$apex" up --data "$work/up" --bind "127.0.0.1:$por
   > "$work/up.log" 2>&1 &
 up=$!
 pids+=("$up")
-until curl -sf "$APEX_URL/readyz" > /dev/null; do sleep 0.1; done
+wait_ready
 job_json up
 c0=$(cpu_of "$up"); t0=$(now)
 run_job "$work/up-front.json"
@@ -88,7 +82,7 @@ APEX_ADMIN_TOKEN=$APEX_TOKEN APEX_WORKER_TOKEN=$worker_token "$apex" serve \
   --database "sqlite://$work/serve.db?mode=rwc" --bind "127.0.0.1:$port" > "$work/serve.log" 2>&1 &
 serve=$!
 pids+=("$serve")
-until curl -sf "$APEX_URL/readyz" > /dev/null; do sleep 0.1; done
+wait_ready
 workers=${WORKERS:-1}
 per_worker=$(( threads / workers > 0 ? threads / workers : 1 ))
 worker_pids=()
