@@ -82,6 +82,13 @@ fn slow_registry(delay: Duration) -> Registry {
     })
 }
 
+/// A fake coordinator's state holding `n` candidates of `slow-zdt1`.
+fn slow_work(n: usize) -> FakeState {
+    let mut state = FakeState::new(TOKEN);
+    state.pending.extend(items("slow-zdt1", n, zdt1_dim()));
+    state
+}
+
 /// Completes once `cond` holds on the fake's state (or after `limit`).
 async fn until(
     state: Arc<std::sync::Mutex<FakeState>>,
@@ -159,8 +166,7 @@ async fn a_batch_is_evaluated_and_reported_with_the_right_results() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_report_is_retried_across_an_outage_and_arrives_exactly_once() {
-    let mut state = FakeState::new(TOKEN);
-    state.pending.extend(items("slow-zdt1", 2, zdt1_dim()));
+    let mut state = slow_work(2);
     // The coordinator goes away right after handing out the lease...
     state.stop_after_grant = true;
     // ...and answers 503 to the first report once it is back.
@@ -271,8 +277,7 @@ async fn a_refused_report_is_dropped_and_the_worker_goes_on() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_mid_batch_within_the_grace_period_reports_the_batch() {
-    let mut state = FakeState::new(TOKEN);
-    state.pending.extend(items("slow-zdt1", 8, zdt1_dim()));
+    let state = slow_work(8);
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
     cfg.registry = slow_registry(Duration::from_millis(150));
@@ -289,8 +294,7 @@ async fn shutdown_mid_batch_within_the_grace_period_reports_the_batch() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_mid_batch_past_the_grace_period_releases_the_lease() {
-    let mut state = FakeState::new(TOKEN);
-    state.pending.extend(items("slow-zdt1", 8, zdt1_dim()));
+    let state = slow_work(8);
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
     cfg.threads = 1;
@@ -316,11 +320,10 @@ async fn shutdown_mid_batch_past_the_grace_period_releases_the_lease() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn heartbeats_keep_a_long_batch_alive() {
-    let mut state = FakeState::new(TOKEN);
+    let mut state = slow_work(4);
     // The lease lasts 600 ms unless extended; the batch takes about 1.2 s.
     state.lease_ms = 600;
     state.heartbeat_ms = 100;
-    state.pending.extend(items("slow-zdt1", 4, zdt1_dim()));
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
     cfg.threads = 1;
@@ -340,10 +343,9 @@ async fn heartbeats_keep_a_long_batch_alive() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lease_the_coordinator_stops_extending_is_abandoned() {
-    let mut state = FakeState::new(TOKEN);
+    let mut state = slow_work(6);
     state.lease_ms = 300;
     state.heartbeat_ms = 500; // too slow to keep the lease
-    state.pending.extend(items("slow-zdt1", 6, zdt1_dim()));
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
     cfg.threads = 1;
@@ -402,8 +404,7 @@ async fn a_lease_granted_while_shutting_down_is_handed_back_unevaluated() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_next_lease_is_asked_for_while_a_batch_is_evaluated() {
-    let mut state = FakeState::new(TOKEN);
-    state.pending.extend(items("slow-zdt1", 12, zdt1_dim()));
+    let state = slow_work(12);
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
     cfg.registry = slow_registry(Duration::from_millis(100));
@@ -420,8 +421,7 @@ async fn the_next_lease_is_asked_for_while_a_batch_is_evaluated() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_threads_go_on_while_a_report_travels() {
-    let mut state = FakeState::new(TOKEN);
-    state.pending.extend(items("slow-zdt1", 12, zdt1_dim()));
+    let mut state = slow_work(12);
     // Each report takes longer to answer than a batch takes to evaluate.
     state.report_delay = Duration::from_millis(500);
     let fake = FakeCoordinator::start(state).await.unwrap();
