@@ -325,6 +325,30 @@ const HOTSPOTS: &str = "return Array.from(document.querySelectorAll('#front-plot
                hitRounded: (() => { const e = document.elementFromPoint(Math.round(x), Math.round(y)); \
                  return e && e.classList.contains('hotspot') ? e.dataset.candidate : null; })() }; })";
 
+/// Clicks one point of the front on the page with a real mouse click. A
+/// front's points may touch (hotspots of 2.5 px radius 5 px apart), and
+/// a WebDriver element click lands on the first one's centre, where its
+/// neighbour may be on top: the click goes to a point that is the topmost
+/// element at the rounded pixel a mouse hits.
+async fn click_a_front_point(b: &Browser) {
+    b.js("document.querySelector('#front-plot').scrollIntoView()")
+        .await;
+    let spots = b.js(HOTSPOTS).await;
+    let spot = spots
+        .as_array()
+        .and_then(|a| {
+            a.iter()
+                .find(|s| s["hitRounded"] == s["candidate"])
+                .cloned()
+        })
+        .unwrap_or_else(|| panic!("no front point is topmost at its own centre: {spots}"));
+    b.click_at(
+        spot["x"].as_f64().unwrap_or(0.0).round() as i64,
+        spot["y"].as_f64().unwrap_or(0.0).round() as i64,
+    )
+    .await;
+}
+
 /// Opens the job page at `job_url`, checks that every point of its front is
 /// the topmost element at its centre, clicks each one (a real mouse click;
 /// a JS click at the exact centre where the point is under a pixel from
@@ -876,7 +900,7 @@ async fn dashboard_in_headless_chromium() {
     assert!(csv.lines().count() >= 2, "a header and at least one point");
 
     // Click a front point: its solution page with the figures.
-    b.click("#front-plot svg circle.hotspot").await;
+    click_a_front_point(&b).await;
     let hash = b
         .wait(
             "the solution page",
@@ -1082,7 +1106,7 @@ async fn dashboard_in_headless_chromium() {
     )
     .await;
     assert!(n >= 10, "{n} points");
-    b.click("#front-plot svg circle.hotspot").await;
+    click_a_front_point(&b).await;
     b.wait(
         "a benchmark solution's note",
         "return document.querySelector('#solution-note').textContent.includes('benchmark')",
@@ -1275,7 +1299,7 @@ async fn dashboard_in_headless_chromium() {
         Duration::from_secs(30),
     )
     .await;
-    b.click("#front-plot svg circle.hotspot").await;
+    click_a_front_point(&b).await;
     let section_track = b
         .wait(
             "the section solution's track map",
