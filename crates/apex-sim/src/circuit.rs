@@ -497,8 +497,7 @@ impl FittedCurve {
     }
 
     fn speed(&self, t: f64) -> f64 {
-        let (_, dx, _) = self.x.eval(t);
-        let (_, dy, _) = self.y.eval(t);
+        let (dx, dy) = PeriodicSpline::slopes(&self.x, &self.y, t);
         (dx * dx + dy * dy).sqrt()
     }
 

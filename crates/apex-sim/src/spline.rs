@@ -50,14 +50,22 @@ fn basis(tau: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
             (-3.0 * t3 + 3.0 * t2 + 3.0 * tau + 1.0) / 6.0,
             t3 / 6.0,
         ],
-        [
-            -u * u / 2.0,
-            (3.0 * t2 - 4.0 * tau) / 2.0,
-            (-3.0 * t2 + 2.0 * tau + 1.0) / 2.0,
-            t2 / 2.0,
-        ],
+        slope_basis(tau),
         [u, 3.0 * tau - 2.0, -3.0 * tau + 1.0, tau],
     )
+}
+
+/// The first-derivative weights of [`basis`] alone (per unit τ).
+#[inline]
+fn slope_basis(tau: f64) -> [f64; 4] {
+    let t2 = tau * tau;
+    let u = 1.0 - tau;
+    [
+        -u * u / 2.0,
+        (3.0 * t2 - 4.0 * tau) / 2.0,
+        (-3.0 * t2 + 2.0 * tau + 1.0) / 2.0,
+        t2 / 2.0,
+    ]
 }
 
 /// Penalty weight λ that puts the fit's half-gain point at `cutoff_wavelength`
@@ -149,9 +157,10 @@ impl PeriodicSpline {
         self.knot_spacing * self.coefficients.len() as f64
     }
 
-    /// Value and first and second derivatives at parameter `t` (any real: periodic).
+    /// The first of the four coefficients active at parameter `t` (any real:
+    /// periodic) and the local position τ ∈ [0, 1) in its knot interval.
     #[inline]
-    pub fn eval(&self, t: f64) -> (f64, f64, f64) {
+    fn locate(&self, t: f64) -> (usize, f64) {
         let m = self.coefficients.len();
         let h = self.knot_spacing;
         let period = self.period();
@@ -161,8 +170,16 @@ impl PeriodicSpline {
             t.rem_euclid(period) / h
         };
         let k = (u as usize).min(m - 1);
-        let (w, dw, ddw) = basis(u - k as f64);
-        let first = (k + m - 1) % m;
+        ((k + m - 1) % m, u - k as f64)
+    }
+
+    /// Value and first and second derivatives at parameter `t` (any real: periodic).
+    #[inline]
+    pub fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let m = self.coefficients.len();
+        let h = self.knot_spacing;
+        let (first, tau) = self.locate(t);
+        let (w, dw, ddw) = basis(tau);
         let (mut f, mut df, mut ddf) = (0.0, 0.0, 0.0);
         for p in 0..4 {
             let c = self.coefficients[(first + p) % m];
@@ -171,6 +188,27 @@ impl PeriodicSpline {
             ddf += ddw[p] * c;
         }
         (f, df / h, ddf / (h * h))
+    }
+
+    /// The first derivatives of two splines on the same knots (a curve's x
+    /// and y) at `t`: the same numbers, bit for bit, as [`Self::eval`] gives
+    /// for each, with the basis found and weighted once. Arc lengths
+    /// integrate only these, and at tens of points per knot.
+    #[inline]
+    pub fn slopes(x: &PeriodicSpline, y: &PeriodicSpline, t: f64) -> (f64, f64) {
+        debug_assert!(
+            x.coefficients.len() == y.coefficients.len() && x.knot_spacing == y.knot_spacing
+        );
+        let m = x.coefficients.len();
+        let (first, tau) = x.locate(t);
+        let dw = slope_basis(tau);
+        let (mut dx, mut dy) = (0.0, 0.0);
+        for (p, w) in dw.iter().enumerate() {
+            let i = (first + p) % m;
+            dx += w * x.coefficients[i];
+            dy += w * y.coefficients[i];
+        }
+        (dx / x.knot_spacing, dy / x.knot_spacing)
     }
 }
 
@@ -280,6 +318,26 @@ mod tests {
         assert!((l - r).abs() < 1e-5, "{l} {r}");
         assert!(sp.eval(0.0).2.abs() < 1e-12 && sp.eval(40.0 - 1e-9).2.abs() < 1e-6);
         assert!(NaturalSpline::through(&[(0.0, 1.0), (0.0, 2.0)]).is_none());
+    }
+
+    #[test]
+    fn slopes_are_the_bits_eval_gives() {
+        let n = 37;
+        let period = 91.0;
+        let t: Vec<f64> = (0..n).map(|i| period * i as f64 / n as f64).collect();
+        let x: Vec<f64> = t
+            .iter()
+            .map(|&s| (s * 0.3).sin() * 7.0 + s * 0.01)
+            .collect();
+        let y: Vec<f64> = t.iter().map(|&s| (s * 0.17).cos() * 3.0).collect();
+        let fit = PeriodicFit::new(&t, period, n, 0.5).unwrap();
+        let (sx, sy) = (fit.fit(&x), fit.fit(&y));
+        for i in -50..450 {
+            let at = i as f64 * 0.2337;
+            let (dx, dy) = PeriodicSpline::slopes(&sx, &sy, at);
+            assert_eq!(dx.to_bits(), sx.eval(at).1.to_bits(), "x at {at}");
+            assert_eq!(dy.to_bits(), sy.eval(at).1.to_bits(), "y at {at}");
+        }
     }
 
     #[test]
