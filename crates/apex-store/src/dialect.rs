@@ -207,7 +207,7 @@ pub(crate) trait Dialect: Send + Sync + Sized + 'static {
     // ---- leases -------------------------------------------------------------
 
     /// `last_seen_at` of the workers of a batch (`$2`, one id column) moved
-    /// to `$1` if later; returns the ids found.
+    /// to `$1` where it is older than `$1 - $3`; returns the ids found.
     const SEE_WORKERS: &'static str;
     /// `last_seen_at` of worker `$2` moved to `$1` if later.
     const SEE_WORKER: &'static str;
@@ -225,6 +225,11 @@ pub(crate) trait Dialect: Send + Sync + Sized + 'static {
     /// Inserts active leases from a batch (id, worker, items), then the
     /// creation time and the deadline.
     const INSERT_LEASES: &'static str;
+    /// Both of the above in one statement, where the engine has one: the
+    /// candidates' batch, the leases' batch, the creation time, the
+    /// deadline; its count is that of the candidates leased. `None`: the two
+    /// run one after the other (SQLite, in process, gains nothing from one).
+    const MARK_LEASED_WRITING_LEASES: Option<&'static str>;
     /// `(worker_id, state, expires_at)` of lease `$1`, locked.
     const LEASE_ROW: &'static str;
     /// Moves lease `$2`'s deadline to `$1` if later; returns the deadline.

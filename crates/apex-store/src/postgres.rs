@@ -65,14 +65,17 @@ impl Dialect for PgDialect {
     /// candidates are simply pending again and the worker's report is
     /// refused (`LeaseNotHeld`), so nothing is counted twice or lost.
     /// Reports, jobs and advances keep full durability.
+    ///
+    /// Its `BEGIN` and `SET LOCAL` go to the server as one simple query:
+    /// one round trip.
     async fn begin(pool: &Pool<Postgres>, kind: TxKind) -> Result<Transaction<'static, Postgres>> {
-        let mut tx = pool.begin().await?;
-        if kind == TxKind::Lease {
-            sqlx::query("SET LOCAL synchronous_commit = off")
-                .execute(&mut *tx)
-                .await?;
-        }
-        Ok(tx)
+        Ok(match kind {
+            TxKind::Lease => {
+                pool.begin_with("BEGIN; SET LOCAL synchronous_commit = off")
+                    .await?
+            }
+            TxKind::Write => pool.begin().await?,
+        })
     }
 
     const STATUS_FILTER: &'static str = "(cardinality($2::text[]) = 0 OR status = ANY($2::text[]))";
@@ -95,9 +98,15 @@ impl Dialect for PgDialect {
          FROM UNNEST($4::int8[], $5::text[], $6::bytea[], $7::text[], $8::uuid[], $9::text[]) \
               AS u(id, x, k, s, l, r)";
 
+    // The workers are read without a lock, and a row is written (and
+    // locked) only when its sighting is older than `$3`: a report of the
+    // same worker (in another transaction, holding the row until its commit
+    // is flushed) then never holds a lease up, nor the lease the report.
     const SEE_WORKERS: &'static str =
-        "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) \
-         WHERE id = ANY($2::uuid[]) RETURNING id";
+        "WITH asked AS (SELECT id FROM workers WHERE id = ANY($2::uuid[])), \
+              seen AS (UPDATE workers w SET last_seen_at = $1 FROM asked a \
+                       WHERE w.id = a.id AND w.last_seen_at < $1 - $3) \
+         SELECT id FROM asked";
     const SEE_WORKER: &'static str =
         "UPDATE workers SET last_seen_at = GREATEST(last_seen_at, $1) WHERE id = $2";
     const ELIGIBLE_JOBS: &'static str = "SELECT j.id, j.generation, j.team_id, t.weight, \
@@ -122,6 +131,18 @@ impl Dialect for PgDialect {
         "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
          SELECT id, worker_id, 'active', items, $4, $5 \
          FROM unnest($1::uuid[], $2::uuid[], $3::bigint[]) AS v(id, worker_id, items)";
+    // One round trip instead of two: the lease rows are written by a
+    // data-modifying CTE beside the candidates' update (no statement reads
+    // what the other writes; nothing references `leases` from `candidates`).
+    const MARK_LEASED_WRITING_LEASES: Option<&'static str> = Some(
+        "WITH written AS ( \
+             INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+             SELECT id, worker_id, 'active', items, $7, $8 \
+             FROM unnest($4::uuid[], $5::uuid[], $6::bigint[]) AS l(id, worker_id, items)) \
+         UPDATE candidates c SET status = 'leased', lease_id = v.lease_id \
+         FROM unnest($1::uuid[], $2::bigint[], $3::uuid[]) AS v(job_id, candidate_id, lease_id) \
+         WHERE c.job_id = v.job_id AND c.candidate_id = v.candidate_id",
+    );
     const LEASE_ROW: &'static str =
         "SELECT worker_id, state, expires_at FROM leases WHERE id = $1 FOR UPDATE";
     const EXTEND_LEASE: &'static str = "UPDATE leases SET expires_at = GREATEST(expires_at, $1) \

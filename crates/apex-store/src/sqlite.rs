@@ -79,7 +79,8 @@ impl Dialect for SqliteDialect {
                 value ->> 4, value ->> 5, CASE WHEN value ->> 3 = 'done' THEN $3 END \
          FROM json_each($4)";
 
-    const SEE_WORKERS: &'static str = "UPDATE workers SET last_seen_at = max(last_seen_at, $1) \
+    const SEE_WORKERS: &'static str = "UPDATE workers SET last_seen_at = \
+         CASE WHEN last_seen_at < $1 - $3 THEN $1 ELSE last_seen_at END \
          WHERE id IN (SELECT value FROM json_each($2)) RETURNING id";
     const SEE_WORKER: &'static str =
         "UPDATE workers SET last_seen_at = max(last_seen_at, $1) WHERE id = $2";
@@ -106,6 +107,7 @@ impl Dialect for SqliteDialect {
     const INSERT_LEASES: &'static str =
         "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
          SELECT value ->> 0, value ->> 1, 'active', value ->> 2, $2, $3 FROM json_each($1)";
+    const MARK_LEASED_WRITING_LEASES: Option<&'static str> = None;
     const LEASE_ROW: &'static str = "SELECT worker_id, state, expires_at FROM leases WHERE id = $1";
     const EXTEND_LEASE: &'static str =
         "UPDATE leases SET expires_at = max(expires_at, $1) WHERE id = $2 RETURNING expires_at";

@@ -13,6 +13,24 @@ use crate::stored::{parse_json, stored_u64, LeaseRow};
 use crate::types::*;
 use crate::{checks, fair, Result, StoreError};
 
+/// A lease request moves its worker's `last_seen_at` only when it is older
+/// than this [ms]. A worker that leases and reports in a tight loop is seen
+/// by its reports (and heartbeats) anyway; on PostgreSQL, writing its row in
+/// every lease transaction made each lease wait for the worker's report in
+/// flight to commit, and that report for the lease
+/// (`docs/service-performance.md`, "Small batches on PostgreSQL"). A
+/// sighting is used against windows of tens of seconds (lost workers).
+pub(crate) const LEASE_SIGHTING_MS: i64 = 1_000;
+
+/// The batch of lease rows (id, worker, number of candidates).
+fn lease_columns(leases: &[(LeaseId, WorkerId, usize)]) -> Vec<Column<'static>> {
+    vec![
+        Column::Ids(leases.iter().map(|l| l.0 .0).collect()),
+        Column::Ids(leases.iter().map(|l| l.1 .0).collect()),
+        Column::Ints(leases.iter().map(|l| count(l.2)).collect()),
+    ]
+}
+
 /// A lease and the worker that says it holds it.
 pub(crate) type Held = (LeaseId, WorkerId);
 
@@ -88,19 +106,37 @@ shared_impl! {
             rows.push((*lease, asks[*ask].worker, share.len()));
         }
         let picked = job_ids.len() as u64;
-        let args = Args::<D>::new().batch(vec![
+        let marks = vec![
             Column::Ids(job_ids),
             Column::Ints(candidate_ids),
             Column::Ids(lease_ids),
-        ])?;
-        let marked = sqlx::query_with(D::MARK_LEASED, args.0).execute(&mut *tx).await?;
+        ];
+        let marked = match D::MARK_LEASED_WRITING_LEASES {
+            // One round trip for both (PostgreSQL).
+            Some(sql) => {
+                let args = Args::<D>::new()
+                    .batch(marks)?
+                    .batch(lease_columns(&rows))?
+                    .bind(now)?
+                    .bind(expires_at)?;
+                sqlx::query_with(sql, args.0)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))?
+            }
+            None => {
+                let args = Args::<D>::new().batch(marks)?;
+                let marked = sqlx::query_with(D::MARK_LEASED, args.0).execute(&mut *tx).await?;
+                Self::insert_leases(&mut tx, &rows, now, expires_at).await?;
+                marked
+            }
+        };
         if D::rows_affected(&marked) != picked {
             // Cannot happen while this transaction holds the picked rows.
             return Err(StoreError::Conflict {
                 what: "candidates changed while being leased".into(),
             });
         }
-        Self::insert_leases(&mut tx, &rows, now, expires_at).await?;
         tx.commit().await?;
 
         let mut parsed: HashMap<JobId, (String, Value)> = HashMap::with_capacity(specs.len());
@@ -336,11 +372,7 @@ shared_impl! {
         expires_at: i64,
     ) -> Result<()> {
         let args = Args::<D>::new()
-            .batch(vec![
-                Column::Ids(leases.iter().map(|l| l.0 .0).collect()),
-                Column::Ids(leases.iter().map(|l| l.1 .0).collect()),
-                Column::Ints(leases.iter().map(|l| count(l.2)).collect()),
-            ])?
+            .batch(lease_columns(leases))?
             .bind(now)?
             .bind(expires_at)?;
         sqlx::query_with(D::INSERT_LEASES, args.0)
@@ -350,13 +382,17 @@ shared_impl! {
         Ok(())
     }
 
-    /// Marks the asking workers seen now; which of them exist (one flag per ask).
+    /// Marks the asking workers seen now, unless they were seen less than
+    /// [`LEASE_SIGHTING_MS`] ago; which of them exist (one flag per ask).
     pub(crate) async fn see_workers(tx: &mut Conn<D>, asks: &[LeaseAsk], now: i64) -> Result<Vec<bool>> {
         if asks.is_empty() {
             return Ok(Vec::new());
         }
         let ids: Vec<uuid::Uuid> = asks.iter().map(|a| a.worker.0).collect();
-        let args = Args::<D>::new().bind(now)?.batch(vec![Column::Ids(ids.clone())])?;
+        let args = Args::<D>::new()
+            .bind(now)?
+            .batch(vec![Column::Ids(ids.clone())])?
+            .bind(LEASE_SIGHTING_MS)?;
         let seen: Vec<D::Id> = sqlx::query_scalar_with(D::SEE_WORKERS, args.0)
             .fetch_all(&mut *tx)
             .await?;

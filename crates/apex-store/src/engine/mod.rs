@@ -13,6 +13,9 @@ mod rows;
 mod teams;
 mod workers;
 
+#[cfg(test)]
+pub(crate) use leases::LEASE_SIGHTING_MS;
+
 use std::ops::{Deref, DerefMut};
 
 use sqlx::pool::PoolConnection;

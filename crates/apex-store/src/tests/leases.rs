@@ -690,3 +690,34 @@ async fn many_reports_commit_together_and_refusals_change_nothing() {
     })
     .await;
 }
+
+/// `last_seen_at` of worker `w`.
+async fn last_seen(s: &Store, w: WorkerId) -> i64 {
+    let workers = s.list_workers(T0, 60_000).await.unwrap();
+    workers.iter().find(|i| i.id == w).unwrap().last_seen_at
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lease_moves_a_recent_sighting_only_after_a_second() {
+    each_engine(|db| async move {
+        let s = &db.store;
+        let r = running_job(s, 6).await;
+        let seen = last_seen(s, r.worker).await;
+        let at = seen + crate::engine::LEASE_SIGHTING_MS - 1;
+        s.lease_batch(r.worker, 1, LEASE_MS, &problems(), at)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(last_seen(s, r.worker).await, seen, "seen just now");
+        let at = seen + crate::engine::LEASE_SIGHTING_MS + 1;
+        s.lease_batch(r.worker, 1, LEASE_MS, &problems(), at)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(last_seen(s, r.worker).await, at);
+        // Heartbeats are exact.
+        s.heartbeat(r.worker, at + 1).await.unwrap();
+        assert_eq!(last_seen(s, r.worker).await, at + 1);
+    })
+    .await;
+}
