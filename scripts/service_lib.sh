@@ -1,5 +1,6 @@
 # Shell helpers the timing scripts share (sourced, not run):
-# scripts/service_vs_local.sh, scripts/demo_timing.sh, scripts/lap_through_up.sh.
+# scripts/service_vs_local.sh, scripts/demo_timing.sh, scripts/lap_through_up.sh,
+# scripts/small_batches.sh.
 
 # Seconds since the epoch, with nanoseconds.
 now() { date +%s.%N; }
