@@ -213,6 +213,16 @@ impl Browser {
     }
 
     /// A real mouse click (W3C actions) at viewport coordinates.
+    /// A real mouse click on a front point found by [`HOTSPOTS`], at the
+    /// pixel its centre rounds to.
+    async fn click_spot(&self, spot: &Value) {
+        self.click_at(
+            spot["x"].as_f64().unwrap_or(0.0).round() as i64,
+            spot["y"].as_f64().unwrap_or(0.0).round() as i64,
+        )
+        .await;
+    }
+
     async fn click_at(&self, x: i64, y: i64) {
         self.call(
             reqwest::Method::POST,
@@ -342,11 +352,7 @@ async fn click_a_front_point(b: &Browser) {
                 .cloned()
         })
         .unwrap_or_else(|| panic!("no front point is topmost at its own centre: {spots}"));
-    b.click_at(
-        spot["x"].as_f64().unwrap_or(0.0).round() as i64,
-        spot["y"].as_f64().unwrap_or(0.0).round() as i64,
-    )
-    .await;
+    b.click_spot(&spot).await;
 }
 
 /// Opens the job page at `job_url`, checks that every point of its front is
@@ -402,11 +408,7 @@ async fn click_every_front_point(
             .and_then(|a| a.iter().find(|x| x["candidate"] == s["candidate"]).cloned())
             .expect("the spot again");
         if spot["hitRounded"] == spot["candidate"] {
-            b.click_at(
-                spot["x"].as_f64().unwrap_or(0.0).round() as i64,
-                spot["y"].as_f64().unwrap_or(0.0).round() as i64,
-            )
-            .await;
+            b.click_spot(&spot).await;
         } else {
             scripted += 1;
             b.js(&format!(
