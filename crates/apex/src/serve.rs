@@ -101,11 +101,12 @@ pub fn run(args: ServeArgs) -> CliResult {
             }
             Err(e) => return Err(e).context("starting the coordinator").runtime_err(),
         };
+        let stop = shutdown_signal();
         eprintln!("apex coordinator listening on port {}", app.port());
         if !has_admin {
             eprintln!("note: APEX_ADMIN_TOKEN is not set: no token can be created over the API");
         }
-        app.run_until_stopped(shutdown_signal())
+        app.run_until_stopped(stop)
             .await
             .context("serving")
             .runtime_err()

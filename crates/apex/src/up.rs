@@ -156,8 +156,9 @@ async fn serve(up: Up) -> CliResult {
     // or release their batch while the coordinator still answers), then the
     // coordinator.
     let (stop_tx, stop_rx) = watch::channel(false);
+    let signal = shutdown_signal();
     tokio::spawn(async move {
-        shutdown_signal().await;
+        signal.await;
         let _ = stop_tx.send(true);
     });
     let (workers_done_tx, workers_done_rx) = tokio::sync::oneshot::channel::<()>();

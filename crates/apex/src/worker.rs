@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use anyhow::anyhow;
+use apex_coordinator::shutdown_signal;
 use apex_worker::{WorkerConfig, WorkerError};
 use clap::Args;
 
@@ -104,7 +105,7 @@ pub fn run(args: WorkerArgs) -> CliResult {
         .build()
         .runtime_err()?;
     let stats = runtime
-        .block_on(apex_worker::run(config, shutdown_signal()))
+        .block_on(async { apex_worker::run(config, shutdown_signal()).await })
         .map_err(|e| match e {
             WorkerError::Config(_) | WorkerError::Unauthorized { .. } => {
                 CliError::Input(anyhow!(e))
@@ -153,30 +154,5 @@ fn worker_token(file: Option<&std::path::Path>, token: Option<String>) -> CliRes
         None => Err(CliError::Input(anyhow!(
             "no worker token: set APEX_TOKEN or pass --token-file FILE"
         ))),
-    }
-}
-
-/// Completes on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        if tokio::signal::ctrl_c().await.is_err() {
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        use tokio::signal::unix::{signal, SignalKind};
-        match signal(SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => {}
-        () = term => {}
     }
 }
