@@ -15,8 +15,13 @@
 //! the least `t_k + T_{k+1}(v_k)`: its section time plus the time the next
 //! section's QSS target (the lap driver's shares of the envelope on the lap's
 //! line) takes from the exit speed `v_k` — a faster exit is worth what it
-//! saves downstream, not more. The last section takes the fastest point. The
-//! chained lap time is the sum of the section times, each from crossing its
+//! saves downstream, not more. The last section takes the fastest point. A
+//! point is passed over when the lap driver's own run of the next section
+//! from its end state (the next section's baseline, seeded into its search)
+//! is not feasible: a fast exit that leaves the car where the next corner
+//! cannot be driven would leave the next search without a feasible point to
+//! start from. Only when every feasible point is passed over is the best by
+//! the rule taken anyway. The chained lap time is the sum of the section times, each from crossing its
 //! A to crossing its C; one run of the whole lap with the chosen solutions,
 //! switching at the section boundaries, reproduces it.
 //!
@@ -200,15 +205,39 @@ impl LapState {
             })
             .transpose()
             .map_err(|e| e.to_string())?;
-        let i = choose(problem, front, next.as_ref()).ok_or_else(|| {
-            format!(
+        // The feasible front points best first, then the section's baseline
+        // (the lap driver's own run) if it is feasible.
+        let mut tried: Vec<&[f64]> = ranked(problem, front, next.as_ref())
+            .into_iter()
+            .map(|i| front[i].x.as_slice())
+            .collect();
+        let Some(&best) = tried.first() else {
+            return Err(format!(
                 "section {:.0}–{:.0} m: no feasible point on the front",
                 problem.options().from_m,
                 problem.options().to_m
-            )
-        })?;
-        let chosen = &front[i];
-        let run = problem.run(&chosen.x, None)?;
+            ));
+        };
+        if problem.score(problem.baseline()).is_feasible() {
+            tried.push(problem.baseline_x());
+        }
+        let mut pick = None;
+        for x in tried {
+            let run = problem.run(x, None)?;
+            let drivable = match (&run.end, &next) {
+                (None, _) => false,
+                (Some(_), None) => true,
+                (Some(end), Some(setup)) => problem.baseline_is_feasible_on(setup, end)?,
+            };
+            if drivable {
+                pick = Some((x, run));
+                break;
+            }
+        }
+        let (x, run) = match pick {
+            Some(p) => p,
+            None => (best, problem.run(best, None)?),
+        };
         let (time_s, end) = match (run.time_s, run.end) {
             (Some(t), Some(e)) => (t, e),
             _ => return Err("the chosen solution does not reach C when re-run".into()),
@@ -219,7 +248,7 @@ impl LapState {
         self.done.push(ChosenSection {
             from_m: problem.options().from_m,
             to_m: problem.options().to_m,
-            x: chosen.x.clone(),
+            x: x.to_vec(),
             names: problem
                 .spec()
                 .variables
@@ -246,13 +275,13 @@ impl LapState {
     }
 }
 
-/// The chaining rule (module doc): the index of the feasible front point with
-/// the least section time plus the next section's QSS time from its exit speed.
-pub fn choose(
+/// The chaining rule (module doc): the feasible front points' indices, best
+/// first by section time plus the next section's QSS time from the exit speed.
+pub fn ranked(
     problem: &SectionProblem,
     front: &[Individual],
     next: Option<&SectionSetup>,
-) -> Option<usize> {
+) -> Vec<usize> {
     let basis = problem.basis();
     let downstream = |v_exit_kmh: f64| match next {
         None => 0.0,
@@ -264,7 +293,7 @@ pub fn choose(
             }
         }
     };
-    front
+    let mut scored: Vec<(usize, f64)> = front
         .iter()
         .enumerate()
         .filter(|(_, f)| f.evaluation.is_feasible())
@@ -272,8 +301,9 @@ pub fn choose(
             let e = &f.evaluation;
             (i, e.metrics[0] + downstream(e.metrics[1]))
         })
-        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
-        .map(|(i, _)| i)
+        .collect();
+    scored.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+    scored.into_iter().map(|(i, _)| i).collect()
 }
 
 /// One driver for the whole lap: the chosen sections' drivers one after the

@@ -582,6 +582,31 @@ impl SectionProblem {
         )
     }
 
+    /// Whether the lap driver's own run of `next` (another section of this
+    /// lap) from `start` reaches its C feasibly: the baseline `next`'s search
+    /// would be seeded with (the chaining rule, `lap.rs`).
+    pub fn baseline_is_feasible_on(
+        &self,
+        next: &SectionSetup,
+        start: &ChainState,
+    ) -> Result<bool, String> {
+        let basis = &self.basis;
+        let run = next.drive(
+            &next.baseline_choice(&basis.driver),
+            Some(start),
+            &basis.plan.target,
+            &Crew {
+                vehicle: &basis.vehicle,
+                envelope: &basis.envelope,
+                driver: &basis.driver,
+                config: &self.config,
+            },
+        )?;
+        let s = &run.result.summary;
+        Ok(run.time_s.is_some()
+            && paper_score(1.0, 1.0, 1.0, 1.0, &s.violations, (0.0, Vec::new())).is_feasible())
+    }
+
     /// The evaluation of a run.
     pub fn score(&self, run: &SectionRun) -> Evaluation {
         let (base_t, base_v) = self.baseline_time_and_speed();

@@ -1,14 +1,17 @@
 //! A whole flying lap of BrandsHatch with the 26-DOF model and the
 //! closed-loop driver, the QSS lap time on the kept racing line once the
 //! envelope is measured, and the preparation of a lap (the line kept inside
-//! the edges, its geometry, both QSS profiles).
+//! the edges, its geometry, both QSS profiles), and what `apex lap qss`
+//! computes once the envelope is cached (`lap_qss`: the circuit and its
+//! racing line read from their text, the line kept inside the edges, its
+//! geometry and the QSS bound).
 //!
 //! `cargo bench -p apex-sim --bench lap`
 #[path = "../examples/shared/mod.rs"]
 mod shared;
 
-use apex_sim::circuit::Circuit;
-use apex_sim::lap::{drive_lap, LapPlan};
+use apex_sim::circuit::{Circuit, ReferenceLine};
+use apex_sim::lap::{drive_lap, LapBound, LapPlan};
 use apex_sim::qss::{self, Ends, EnvelopeUse};
 use apex_sim::SimConfig;
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
@@ -60,6 +63,17 @@ fn lap(c: &mut Criterion) {
                     .unwrap()
                     .length_m(),
             )
+        })
+    });
+    g.bench_function("lap_qss", |b| {
+        let text = shared::read("BrandsHatch.csv").expect("the shipped circuit");
+        let raceline = shared::read("BrandsHatch_raceline.csv").expect("its racing line");
+        b.iter(|| {
+            let circuit = Circuit::from_csv("BrandsHatch.csv", &text).unwrap();
+            let line =
+                ReferenceLine::from_raceline_csv(&circuit, "BrandsHatch_raceline.csv", &raceline)
+                    .unwrap();
+            black_box(LapBound::new(&circuit, &line, &vehicle, &envelope, &driver).qss_lap_time_s())
         })
     });
     g.finish();

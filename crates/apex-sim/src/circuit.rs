@@ -430,8 +430,11 @@ pub struct FittedCurve {
     period: f64,
     /// The parameter of each fitted point (its chord length from the first).
     params: Vec<f64>,
-    /// Arc length at `t = g · period / grid_s.len()-1` (SUB steps per knot interval).
+    /// Arc length at `t = g · period / (grid_s.len() - 1)` (a few sub-steps per
+    /// knot interval, [`ARC_SUB_M`]).
     grid_s: Vec<f64>,
+    /// Speed |dP/dt| at the same parameters (the last is the first, one period on).
+    grid_speed: Vec<f64>,
 }
 
 /// One sample of a fitted curve, evenly spaced in its arc length.
@@ -446,8 +449,15 @@ pub struct CurveSample {
     pub curvature_per_m: f64,
 }
 
-/// Sub-steps of the arc-length table per knot interval.
-const ARC_SUB: usize = 16;
+/// Longest sub-step of the arc-length table [m of chord] (at most
+/// [`ARC_SUB_MAX`] per knot interval, five Gauss points each). The speed is
+/// smooth inside a knot interval, so the table is exact to rounding however
+/// the interval is split; the sub-steps serve the inversion in
+/// [`FittedCurve::resample`], whose cubic error falls with the fourth power
+/// of their length (within ~1e-8 m at this length: a judgement, checked by
+/// the resampling test).
+const ARC_SUB_M: f64 = 1.25;
+const ARC_SUB_MAX: usize = 4;
 
 impl FittedCurve {
     /// Fits a closed polyline with one knot per point and the half-gain
@@ -473,8 +483,10 @@ impl FittedCurve {
             period,
             params: t,
             grid_s: Vec::new(),
+            grid_speed: Vec::new(),
         };
-        let steps = n * ARC_SUB;
+        let sub = ((h / ARC_SUB_M).ceil() as usize).clamp(1, ARC_SUB_MAX);
+        let steps = n * sub;
         let dt = period / steps as f64;
         let mut grid_s = Vec::with_capacity(steps + 1);
         grid_s.push(0.0);
@@ -482,7 +494,10 @@ impl FittedCurve {
             let a = g as f64 * dt;
             grid_s.push(grid_s[g] + curve.arc(a, a + dt));
         }
+        let mut grid_speed: Vec<f64> = (0..steps).map(|g| curve.speed(g as f64 * dt)).collect();
+        grid_speed.push(grid_speed[0]);
         curve.grid_s = grid_s;
+        curve.grid_speed = grid_speed;
         Some(curve)
     }
 
@@ -549,13 +564,17 @@ impl FittedCurve {
             while j < last && self.grid_s[j + 1] <= target {
                 j += 1;
             }
+            // t(s) over the sub-step by the cubic Hermite interpolant of its ends,
+            // whose slopes dt/ds are the inverse speeds there: the sub-step is a
+            // quarter of a knot interval, where the speed varies smoothly and
+            // little, so this is within ~1e-8 m of the arc length's inverse.
             let a = j as f64 * dt;
-            let span = (self.grid_s[j + 1] - self.grid_s[j]).max(1e-12);
-            let mut ti = a + dt * (target - self.grid_s[j]) / span;
-            // The linear guess is within ~1e-5 m on a sub-step this short; one Newton
-            // step brings it to rounding.
-            let err = self.grid_s[j] + self.arc(a, ti) - target;
-            ti -= err / self.speed(ti).max(1e-9);
+            let h = (self.grid_s[j + 1] - self.grid_s[j]).max(1e-12);
+            let u = ((target - self.grid_s[j]) / h).clamp(0.0, 1.0);
+            let m0 = h / self.grid_speed[j].max(1e-9);
+            let m1 = h / self.grid_speed[j + 1].max(1e-9);
+            let (u2, u3) = (u * u, u * u * u);
+            let ti = a + (-2.0 * u3 + 3.0 * u2) * dt + (u3 - 2.0 * u2 + u) * m0 + (u3 - u2) * m1;
             let (p, d, dd) = self.eval(ti);
             let v2 = d[0] * d[0] + d[1] * d[1];
             let raw = d[1].atan2(d[0]);
@@ -1144,6 +1163,10 @@ pub enum ReferenceLine {
     Curve { name: String, curve: FittedCurve },
 }
 
+/// Samples of a reference line with their places on the circuit: `(sample, s, n)`
+/// ([`ReferenceLine::on_circuit`]).
+pub type Placed = Vec<(CurveSample, f64, f64)>;
+
 /// Sample spacing of a reference line along its own arc length [m].
 const LINE_SAMPLE_M: f64 = 0.25;
 
@@ -1277,7 +1300,7 @@ impl ReferenceLine {
     /// with its place on the circuit: `(sample, s, n)`, s increasing from the
     /// first sample at or past the start line, the sample's own arc length and
     /// heading continuous from there.
-    pub fn on_circuit(&self, circuit: &Circuit) -> Vec<(CurveSample, f64, f64)> {
+    pub fn on_circuit(&self, circuit: &Circuit) -> Placed {
         match self {
             ReferenceLine::Centre => circuit
                 .table()
@@ -1344,10 +1367,16 @@ impl ReferenceLine {
     /// smoothing rule; smoothing rounds a tight apex inwards, so the clearance
     /// of the fit is measured and k raised by what it lost, a few times over.
     pub fn kept_inside(&self, circuit: &Circuit, keep_m: f64) -> ReferenceLine {
-        let ReferenceLine::Curve { name, .. } = self else {
-            return self.clone();
-        };
+        self.kept_inside_placed(circuit, keep_m).0
+    }
+
+    /// [`ReferenceLine::kept_inside`] with the kept line's samples on the
+    /// circuit ([`ReferenceLine::on_circuit`]), which it has found anyway.
+    pub fn kept_inside_placed(&self, circuit: &Circuit, keep_m: f64) -> (ReferenceLine, Placed) {
         let placed = self.on_circuit(circuit);
+        let ReferenceLine::Curve { name, .. } = self else {
+            return (self.clone(), placed);
+        };
         let clearance_of = |placed: &[(CurveSample, f64, f64)]| {
             placed
                 .iter()
@@ -1359,12 +1388,12 @@ impl ReferenceLine {
         };
         let clearance = clearance_of(&placed);
         if clearance >= keep_m {
-            return self.clone();
+            return (self.clone(), placed);
         }
         // Every metre of the line is enough for the refit.
         let stride = ((1.0 / LINE_SAMPLE_M).round() as usize).max(1);
         let mut target = keep_m;
-        let mut best = self.clone();
+        let mut best = (self.clone(), Vec::new());
         for _ in 0..5 {
             let pts: Vec<[f64; 2]> = placed
                 .iter()
@@ -1388,15 +1417,21 @@ impl ReferenceLine {
             else {
                 break;
             };
-            best = ReferenceLine::Curve {
+            let line = ReferenceLine::Curve {
                 name: name.clone(),
                 curve,
             };
-            let got = clearance_of(&best.on_circuit(circuit));
+            let line_placed = line.on_circuit(circuit);
+            let got = clearance_of(&line_placed);
+            best = (line, line_placed);
             if got >= keep_m - 0.01 {
                 break;
             }
             target += keep_m - got;
+        }
+        if best.1.is_empty() {
+            // Not one refit could be made: the line as it was.
+            return (self.clone(), placed);
         }
         best
     }
@@ -1460,6 +1495,40 @@ mod tests {
             assert_eq!(k.direction, Side::Left);
             assert!((k.heading_change_deg - 180.0).abs() < 10.0, "{k:?}");
             assert!((k.min_radius_m - 40.0).abs() < 3.0, "{k:?}");
+        }
+    }
+
+    /// Resampling by arc length: a circle surveyed unevenly (2–8 m apart, so
+    /// the fit's speed along its parameter varies) comes back evenly spaced
+    /// to 1e-7 m, on its radius, with its curvature.
+    #[test]
+    fn a_fitted_circle_resamples_evenly_by_arc_length() {
+        let r = 50.0;
+        let n = 63;
+        let pts: Vec<[f64; 2]> = (0..n)
+            .map(|i| {
+                let x = i as f64 + 0.3 * if i % 2 == 0 { 1.0 } else { -1.0 };
+                let a = std::f64::consts::TAU * x / n as f64;
+                [r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        let curve = FittedCurve::fit(&pts, 1.0).unwrap();
+        let count = 3000;
+        let samples = curve.resample(count);
+        let spacing = curve.length_m() / count as f64;
+        let chord = 2.0 * r * (0.5 * spacing / r).sin();
+        for w in samples.windows(2) {
+            let d = ((w[1].x_m - w[0].x_m).powi(2) + (w[1].y_m - w[0].y_m).powi(2)).sqrt();
+            assert!((d - chord).abs() < 1e-7, "{} vs {chord}", d);
+        }
+        for c in &samples {
+            let radius = (c.x_m * c.x_m + c.y_m * c.y_m).sqrt();
+            assert!((radius - r).abs() < 0.01, "{radius}");
+            assert!(
+                (c.curvature_per_m * r - 1.0).abs() < 0.01,
+                "{}",
+                c.curvature_per_m
+            );
         }
     }
 

@@ -27,6 +27,18 @@ use crate::{ParamError, SimError};
 /// Spacing of reference lines and speed profiles along the centre line [m].
 pub const PROFILE_SPACING_M: f64 = 0.5;
 
+/// A lap's reference line and its QSS bound: what `apex lap qss` reports,
+/// and the first half of a [`LapPlan`].
+#[derive(Debug, Clone)]
+pub struct LapBound {
+    /// The reference line, kept inside the edges.
+    pub reference: ReferenceLine,
+    /// The line along the lap, every [`PROFILE_SPACING_M`] of the centre line.
+    pub line: LineProfile,
+    /// QSS with the whole envelope: the lap-time bound.
+    pub bound: QssProfile,
+}
+
 /// A lap made ready to drive: line, bound and target, computed once.
 #[derive(Debug, Clone)]
 pub struct LapPlan {
@@ -49,9 +61,61 @@ pub fn car_half_width_m(vehicle: &Vehicle) -> f64 {
     0.5 * g.track_front_m.max(g.track_rear_m) + g.tyre_half_width_m
 }
 
+impl LapBound {
+    /// `circuit` driven on `reference` (kept `car half width + the driver's
+    /// edge margin` inside the edges) by `vehicle` with `envelope`: the line
+    /// over one lap and its QSS bound.
+    pub fn new(
+        circuit: &Circuit,
+        reference: &ReferenceLine,
+        vehicle: &Vehicle,
+        envelope: &Envelope,
+        driver: &ClosedLoopFile,
+    ) -> LapBound {
+        Self::with_line_until(
+            circuit,
+            reference,
+            vehicle,
+            envelope,
+            driver,
+            circuit.length_m(),
+        )
+    }
+
+    /// [`LapBound::new`] with the line sampled on to `until_s` (at least one lap).
+    fn with_line_until(
+        circuit: &Circuit,
+        reference: &ReferenceLine,
+        vehicle: &Vehicle,
+        envelope: &Envelope,
+        driver: &ClosedLoopFile,
+        until_s: f64,
+    ) -> LapBound {
+        let keep = car_half_width_m(vehicle) + driver.line.edge_margin_m;
+        let (reference, placed) = reference.kept_inside_placed(circuit, keep);
+        let l = circuit.length_m();
+        let spacing = l / (l / PROFILE_SPACING_M).round();
+        let line =
+            LineProfile::on_lap_placed(circuit, reference.name(), &placed, spacing, until_s.max(l));
+        let bound = qss::profile(envelope, &line, l, Ends::Lap, EnvelopeUse::FULL);
+        LapBound {
+            reference,
+            line,
+            bound,
+        }
+    }
+
+    /// The QSS lap time of the bound [s].
+    pub fn qss_lap_time_s(&self) -> f64 {
+        self.bound.time_s
+    }
+}
+
 impl LapPlan {
     /// Prepares `circuit` driven on `reference` (kept `car half width + the
-    /// driver's edge margin` inside the edges) by `vehicle` with `envelope`.
+    /// driver's edge margin` inside the edges) by `vehicle` with `envelope`:
+    /// the [`LapBound`], the lap as a track, the line over it and the
+    /// driver's target speeds.
     pub fn new(
         circuit: &Circuit,
         reference: &ReferenceLine,
@@ -59,13 +123,21 @@ impl LapPlan {
         envelope: &Envelope,
         driver: &ClosedLoopFile,
     ) -> Result<LapPlan, ParamError> {
-        let keep = car_half_width_m(vehicle) + driver.line.edge_margin_m;
-        let reference = reference.kept_inside(circuit, keep);
         let track = circuit.lap(circuit.name())?;
+        // The line goes on past C with the track's table.
+        let LapBound {
+            reference,
+            line,
+            bound,
+        } = LapBound::with_line_until(
+            circuit,
+            reference,
+            vehicle,
+            envelope,
+            driver,
+            track.length_m(),
+        );
         let l = circuit.length_m();
-        let spacing = l / (l / PROFILE_SPACING_M).round();
-        let line = LineProfile::on_lap(circuit, &reference, spacing, track.length_m());
-        let bound = qss::profile(envelope, &line, l, Ends::Lap, EnvelopeUse::FULL);
         let target = qss::profile(envelope, &line, l, Ends::Lap, driver.envelope_use());
         Ok(LapPlan {
             circuit: circuit.clone(),

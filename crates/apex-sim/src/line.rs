@@ -18,7 +18,7 @@
 
 use nalgebra::{Rotation2, Vector2};
 
-use crate::circuit::{Circuit, ReferenceLine};
+use crate::circuit::{Circuit, Placed, ReferenceLine};
 use crate::track::Track;
 
 /// One sample of a reference line.
@@ -125,6 +125,18 @@ impl LineProfile {
         until_s: f64,
     ) -> LineProfile {
         let placed = reference.on_circuit(circuit);
+        Self::on_lap_placed(circuit, reference.name(), &placed, spacing_m, until_s)
+    }
+
+    /// [`LineProfile::on_lap`] from the line's samples on the circuit
+    /// ([`ReferenceLine::on_circuit`]) when they are at hand.
+    pub fn on_lap_placed(
+        circuit: &Circuit,
+        name: &str,
+        placed: &Placed,
+        spacing_m: f64,
+        until_s: f64,
+    ) -> LineProfile {
         let l = circuit.length_m();
         let m = placed.len();
         let last = &placed[m - 1].0;
@@ -183,7 +195,7 @@ impl LineProfile {
             p.distance_m -= d0;
         }
         LineProfile {
-            name: reference.name().to_string(),
+            name: name.to_string(),
             spacing_m,
             points,
         }

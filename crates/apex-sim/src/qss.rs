@@ -250,10 +250,14 @@ impl QssProfile {
 
     /// The profile as CSV: `s_m,distance_m,v_ms,v_kmh,ax_ms2,ay_ms2,t_s`.
     pub fn csv(&self) -> String {
-        let mut out = String::from("s_m,distance_m,v_ms,v_kmh,ax_ms2,ay_ms2,t_s\n");
+        use std::fmt::Write;
+        let mut out = String::with_capacity(64 * (self.points.len() + 1));
+        out.push_str("s_m,distance_m,v_ms,v_kmh,ax_ms2,ay_ms2,t_s\n");
         for p in &self.points {
-            out.push_str(&format!(
-                "{:.2},{:.2},{:.4},{:.3},{:.4},{:.4},{:.4}\n",
+            // Writing to a String cannot fail.
+            let _ = writeln!(
+                out,
+                "{:.2},{:.2},{:.4},{:.3},{:.4},{:.4},{:.4}",
                 p.s_m,
                 p.distance_m,
                 p.speed_ms,
@@ -261,7 +265,7 @@ impl QssProfile {
                 p.ax_ms2,
                 p.ay_ms2,
                 p.time_s
-            ));
+            );
         }
         out
     }

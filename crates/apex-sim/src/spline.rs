@@ -26,7 +26,7 @@
 
 use nalgebra::DVector;
 use nalgebra_sparse::factorization::CscCholesky;
-use nalgebra_sparse::{CooMatrix, CscMatrix};
+use nalgebra_sparse::CscMatrix;
 
 /// A periodic uniform cubic B-spline: `M` coefficients on knots `j h`,
 /// period `M h`.
@@ -99,8 +99,13 @@ impl PeriodicFit {
             return None;
         }
         let h = period / m as f64;
-        // Triplets; duplicates are summed when the matrix is compressed.
-        let mut a = CooMatrix::<f64>::new(m, m);
+        // The system is cyclic banded: entry (i, j) is non-zero only for
+        // j − i ∈ {−3, …, 3} (mod m). It is summed into those diagonals —
+        // `band[i][slot(i, j)]`, slot = (j − i + 3) mod m, one per column for
+        // m < 7 — and laid out column by column, with no triplets to sort.
+        let slots = m.min(7);
+        let slot = |i: usize, j: usize| (j + m + 3 - i) % m;
+        let mut band = vec![[0.0_f64; 7]; m];
         let mut rows = Vec::with_capacity(t.len());
         for &ti in t {
             let u = ti.rem_euclid(period) / h;
@@ -109,8 +114,9 @@ impl PeriodicFit {
             // Coefficients k−1, k, k+1, k+2 (mod m) are active.
             let first = (k + m - 1) % m;
             for (p, wp) in w.iter().enumerate() {
+                let i = (first + p) % m;
                 for (q, wq) in w.iter().enumerate() {
-                    a.push((first + p) % m, (first + q) % m, wp * wq);
+                    band[i][slot(i, (first + q) % m)] += wp * wq;
                 }
             }
             rows.push((first, w));
@@ -121,11 +127,31 @@ impl PeriodicFit {
             let idx = [(j + m - 1) % m, j, (j + 1) % m];
             for p in 0..3 {
                 for q in 0..3 {
-                    a.push(idx[p], idx[q], lambda * d[p] * d[q]);
+                    band[idx[p]][slot(idx[p], idx[q])] += lambda * d[p] * d[q];
                 }
             }
         }
-        let cholesky = CscCholesky::factor(&CscMatrix::from(&a)).ok()?;
+        // Column c holds rows c − 3 … c + 3 (mod m), in increasing order.
+        let mut col_offsets = Vec::with_capacity(m + 1);
+        let mut row_indices = Vec::with_capacity(slots * m);
+        let mut values = Vec::with_capacity(slots * m);
+        let mut column: Vec<(usize, f64)> = Vec::with_capacity(slots);
+        for c in 0..m {
+            col_offsets.push(row_indices.len());
+            column.clear();
+            column.extend((0..slots).map(|sl| {
+                let r = (c + m + sl - 3) % m;
+                (r, band[r][slot(r, c)])
+            }));
+            column.sort_unstable_by_key(|e| e.0);
+            for &(r, v) in &column {
+                row_indices.push(r);
+                values.push(v);
+            }
+        }
+        col_offsets.push(row_indices.len());
+        let a = CscMatrix::try_from_csc_data(m, m, col_offsets, row_indices, values).ok()?;
+        let cholesky = CscCholesky::factor(&a).ok()?;
         Some(PeriodicFit {
             n_knots: m,
             knot_spacing: h,
@@ -337,6 +363,55 @@ mod tests {
             let (dx, dy) = PeriodicSpline::slopes(&sx, &sy, at);
             assert_eq!(dx.to_bits(), sx.eval(at).1.to_bits(), "x at {at}");
             assert_eq!(dy.to_bits(), sy.eval(at).1.to_bits(), "y at {at}");
+        }
+    }
+
+    /// The banded assembly solves the same least-squares problem as the
+    /// dense normal equations, also when the band wraps onto itself (m < 7).
+    #[test]
+    fn banded_system_matches_the_dense_normal_equations() {
+        for (m, points) in [(4, 9), (5, 5), (6, 13), (7, 7), (40, 57)] {
+            let period = 10.0 * m as f64;
+            let t: Vec<f64> = (0..points)
+                .map(|i| (i as f64 * period / points as f64 + 0.37 * (i % 3) as f64) % period)
+                .collect();
+            let y: Vec<f64> = t.iter().map(|&x| (x * 0.05).sin() + 0.01 * x).collect();
+            let lambda = 3.5;
+            let s = PeriodicFit::new(&t, period, m, lambda).unwrap().fit(&y);
+            // Dense: A = BᵀB + λ DᵀD, b = Bᵀy.
+            let h = period / m as f64;
+            let mut a = nalgebra::DMatrix::<f64>::zeros(m, m);
+            let mut b = DVector::<f64>::zeros(m);
+            for (&ti, &yi) in t.iter().zip(&y) {
+                let u = ti / h;
+                let k = (u.floor() as usize).min(m - 1);
+                let (w, _, _) = basis(u - k as f64);
+                let first = (k + m - 1) % m;
+                for p in 0..4 {
+                    b[(first + p) % m] += w[p] * yi;
+                    for q in 0..4 {
+                        a[((first + p) % m, (first + q) % m)] += w[p] * w[q];
+                    }
+                }
+            }
+            for j in 0..m {
+                let idx = [(j + m - 1) % m, j, (j + 1) % m];
+                let d = [1.0, -2.0, 1.0];
+                for p in 0..3 {
+                    for q in 0..3 {
+                        a[(idx[p], idx[q])] += lambda * d[p] * d[q];
+                    }
+                }
+            }
+            let c = a.cholesky().unwrap().solve(&b);
+            for j in 0..m {
+                assert!(
+                    (s.coefficients[j] - c[j]).abs() < 1e-9,
+                    "m {m}: coefficient {j}: {} vs {}",
+                    s.coefficients[j],
+                    c[j]
+                );
+            }
         }
     }
 

@@ -10,7 +10,7 @@ use anyhow::{anyhow, Context};
 use apex_sim::circuit::{Circuit, CircuitSettings, ReferenceLine, SectionSpec};
 use apex_sim::closed_loop::ClosedLoopFile;
 use apex_sim::envelope::{self, Envelope};
-use apex_sim::lap::{drive_lap, drive_section, DrivenRun, LapPlan};
+use apex_sim::lap::{drive_lap, drive_section, DrivenRun, LapBound, LapPlan};
 use apex_sim::qss::QssProfile;
 use apex_sim::{defaults, SimConfig, Vehicle, VehicleParams};
 use clap::{Args, Subcommand};
@@ -467,7 +467,7 @@ fn plan(l: &Loaded) -> CliResult<LapPlan> {
 fn qss(args: &CircuitArgs, out: &Path) -> CliResult {
     let l = load(args)?;
     let started = Instant::now();
-    let p = plan(&l)?;
+    let p = LapBound::new(&l.circuit, &l.reference, &l.vehicle, &l.envelope, &l.driver);
     let took_ms = started.elapsed().as_secs_f64() * 1e3;
     create_dir(out)?;
     write(out, "qss.csv", &p.bound.csv())?;
@@ -484,7 +484,7 @@ fn qss(args: &CircuitArgs, out: &Path) -> CliResult {
         l.circuit.length_m()
     );
     println!(
-        "envelope {}; lateral limit {:.2} m/s² at 100 km/h, top speed {:.1} km/h; lap plan {took_ms:.1} ms",
+        "envelope {}; lateral limit {:.2} m/s² at 100 km/h, top speed {:.1} km/h; line and bound {took_ms:.1} ms",
         l.envelope_source,
         l.envelope.lateral_at(100.0 / 3.6),
         l.envelope.top_speed_ms * 3.6

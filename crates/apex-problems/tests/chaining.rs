@@ -1,0 +1,65 @@
+//! The chaining rule of a lap (`apex_problems::lap`): a section's choice must
+//! leave the car where the next section can be driven.
+
+use apex_opt::{Individual, Problem, Variable};
+use apex_problems::lap::{lap_sections, LapSettings, LapState};
+use apex_problems::section::{LapBasis, SectionOptions, SectionProblem};
+use apex_sim::lap::SectionSetup;
+
+/// Norisring's first section with its last knot at the edge of its range
+/// (the road's edge at C, as the search finds when it is scored to C only)
+/// is feasible, but the lap driver cannot drive the next section from where
+/// it leaves the car. Offered a front of that point alone, the lap takes the
+/// section's baseline instead, and the next section's baseline is feasible.
+#[test]
+fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
+    let template = SectionOptions {
+        track: Some("Norisring".into()),
+        ..SectionOptions::default()
+    };
+    let basis = LapBasis::new(&template).unwrap();
+    let sections = lap_sections(&basis, &LapSettings::default()).unwrap();
+    let options = SectionOptions {
+        from_m: sections[0].from_m,
+        to_m: sections[0].to_m,
+        ..template.clone()
+    };
+    let problem = SectionProblem::with_basis(options.clone(), basis.clone()).unwrap();
+    let next = SectionSetup::new(&basis.plan, &sections[1], options.knot_spacing_m).unwrap();
+    let variables = &problem.spec().variables;
+    let last_knot = variables
+        .iter()
+        .rposition(|v| v.name().starts_with("offset"))
+        .expect("knot offsets");
+    let mut x = problem.baseline_x().to_vec();
+    let Variable::Real { lower, .. } = &variables[last_knot] else {
+        panic!("an offset is real")
+    };
+    x[last_knot] = *lower;
+
+    let run = problem.run(&x, None).unwrap();
+    let evaluation = problem.score(&run);
+    assert!(evaluation.is_feasible(), "{evaluation:?}");
+    let end = run.end.expect("reaches C");
+    assert!(
+        !problem.baseline_is_feasible_on(&next, &end).unwrap(),
+        "the case needs an end the next section's baseline leaves the road from"
+    );
+
+    let front = vec![Individual {
+        id: 0,
+        generation: 0,
+        island: 0,
+        x: x.clone(),
+        evaluation,
+        rank: 0,
+        crowding: f64::INFINITY,
+    }];
+    let mut lap = LapState::new(sections);
+    lap.record(&problem, &front).unwrap();
+    let chosen = &lap.done[0];
+    assert_eq!(chosen.x, problem.baseline_x(), "the baseline is taken");
+    assert!(problem.baseline_is_feasible_on(&next, &chosen.end).unwrap());
+    // The front recorded is the one offered, whatever was chosen.
+    assert_eq!(chosen.front.len(), 1);
+}
