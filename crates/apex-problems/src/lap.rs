@@ -218,7 +218,7 @@ impl LapState {
                 problem.options().to_m
             ));
         };
-        if problem.score(problem.baseline()).is_feasible() {
+        if problem.baseline_evaluation().is_feasible() {
             tried.push(problem.baseline_x());
         }
         let mut pick = None;
@@ -538,7 +538,7 @@ pub struct LapReport {
 }
 
 /// The chaining rule in one sentence, for reports.
-pub const CHAINING_RULE: &str = "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest)";
+pub const CHAINING_RULE: &str = "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest), passing over a point from whose end the next section's baseline is not feasible (then the section's baseline, then the best regardless)";
 
 impl LapReport {
     /// The report of a finished lap, its baseline lap time and its one-run

@@ -26,7 +26,12 @@
 //!
 //! **Objectives**: `w1 = t_AC / t_AC,base`, `w2 = v_C,base / v_C`. **Constraints**:
 //! c1 the bounds; c2 on the road all the way (the section's limits at B and
-//! C are the road's); c3 no locked wheel; c5 no spin; C reached.
+//! C are the road's); c3 no locked wheel; c5 no spin; C reached; and the
+//! **run-out**: from the state in which the run crossed C, the lap driver's
+//! own run of the next `run_out_m` of the lap (its line blending back from
+//! where the car is) keeps to the same constraints. A section scored to C
+//! alone rewards exits at the road's edge with the car still moving
+//! outwards, which no next section can be driven from.
 //!
 //! A section starts either on the line at the lap driver's target speed (the
 //! first section of a lap, or a section on its own) or exactly where the
@@ -40,7 +45,7 @@ use apex_sim::envelope::{self, Envelope};
 use apex_sim::lap::{
     car_half_width_m, ChainState, Crew, LapPlan, SectionChoice, SectionRun, SectionSetup,
 };
-use apex_sim::{SimConfig, Vehicle, VehicleParams};
+use apex_sim::{SimConfig, Vehicle, VehicleParams, Violation};
 use serde::{Deserialize, Serialize};
 
 use crate::freed::FreedParameters;
@@ -80,6 +85,12 @@ pub struct SectionOptions {
     pub edge_clearance_m: f64,
     /// Upshift engine speeds allowed: redline − this … redline + 100 rpm [rpm], [0, 3000].
     pub upshift_range_rpm: f64,
+    /// Length of the run-out past C the lap driver must be able to drive from
+    /// a run's end [m], [0, 200]; 0 scores to C alone. Default 40 m (a
+    /// judgement: the candidate's line rejoins the lap's line 40 m past C,
+    /// `apex_sim::lap::BLEND_PAST_C_M`, and the exits seen to fail left the
+    /// road 11–13 m past C).
+    pub run_out_m: f64,
     /// Vehicle parameters freed as variables (dotted paths), each ± `bound_fraction`.
     pub vehicle_parameters: Vec<String>,
     pub bound_fraction: f64,
@@ -112,6 +123,7 @@ impl Default for SectionOptions {
             use_range: [0.85, 1.05],
             edge_clearance_m: 0.15,
             upshift_range_rpm: 1200.0,
+            run_out_m: 40.0,
             vehicle_parameters: Vec::new(),
             bound_fraction: 0.3,
             vehicle_toml: None,
@@ -189,6 +201,7 @@ impl SectionOptions {
         in_range("use_range[1]", self.use_range[1], self.use_range[0], 1.2)?;
         in_range("edge_clearance_m", self.edge_clearance_m, 0.0, 3.0)?;
         in_range("upshift_range_rpm", self.upshift_range_rpm, 0.0, 3000.0)?;
+        in_range("run_out_m", self.run_out_m, 0.0, 200.0)?;
         in_range("bound_fraction", self.bound_fraction, 1e-6, 0.99)?;
         if self.vehicle_parameters.len() > crate::corner::MAX_FREED_PARAMETERS {
             return Err(format!(
@@ -231,7 +244,7 @@ impl SectionOptions {
 
     /// The most integrator steps one evaluation can take, from the window's
     /// length (a lap at most: the circuit's polygon length) and the section
-    /// time cap, without fitting anything.
+    /// time cap, and of its run-out past C, without fitting anything.
     pub fn max_steps(&self) -> Result<u64, String> {
         self.validate()?;
         let (text, name) = self.circuit_text();
@@ -270,8 +283,18 @@ impl SectionOptions {
         }
         .min(lap);
         let settings = self.settings()?;
-        let cap = (length / settings.sections.min_average_speed_ms + 10.0).min(3600.0);
-        Ok((cap / self.dt_s).ceil() as u64 + 1)
+        // A run's steps are at most its section's time cap over the step; the
+        // run-out past C is a section run of its own.
+        let steps = |length_m: f64| {
+            let cap_s = (length_m / settings.sections.min_average_speed_ms + 10.0).min(3600.0);
+            (cap_s / self.dt_s).ceil() as u64 + 1
+        };
+        let run_out = if self.run_out_m > 0.0 {
+            steps(self.run_out_m)
+        } else {
+            0
+        };
+        Ok(steps(length) + run_out)
     }
 
     fn settings(&self) -> Result<CircuitSettings, String> {
@@ -398,6 +421,10 @@ pub struct SectionProblem {
     spec: ProblemSpec,
     baseline_x: Vec<f64>,
     baseline: SectionRun,
+    /// The baseline's run-out's violations.
+    baseline_run_out: Vec<Violation>,
+    /// The run-out past C (`None` when `run_out_m` is 0).
+    run_out: Option<SectionSetup>,
     config: SimConfig,
 }
 
@@ -497,7 +524,8 @@ impl SectionProblem {
         let spec = ProblemSpec::new(variables, vec!["w1".into(), "w2".into()])
             .with_metrics(vec!["section_time_s".into(), "exit_speed_kmh".into()]);
         spec.validate().map_err(|e| e.to_string())?;
-        Ok(SectionProblem {
+        let run_out = run_out_setup(&basis, &setup, &options)?;
+        let mut problem = SectionProblem {
             options,
             basis,
             setup,
@@ -505,8 +533,12 @@ impl SectionProblem {
             spec,
             baseline_x,
             baseline,
+            baseline_run_out: Vec::new(),
+            run_out,
             config,
-        })
+        };
+        problem.baseline_run_out = problem.run_out_of(&problem.basis.vehicle, &problem.baseline)?;
+        Ok(problem)
     }
 
     pub fn options(&self) -> &SectionOptions {
@@ -607,8 +639,41 @@ impl SectionProblem {
             && paper_score(1.0, 1.0, 1.0, 1.0, &s.violations, (0.0, Vec::new())).is_feasible())
     }
 
-    /// The evaluation of a run.
-    pub fn score(&self, run: &SectionRun) -> Evaluation {
+    /// The violations of the run-out past C from where `run` crossed C
+    /// (none when the run did not reach C: it is infeasible already, or when
+    /// the problem has no run-out), with the candidate's `vehicle`.
+    fn run_out_of(&self, vehicle: &Vehicle, run: &SectionRun) -> Result<Vec<Violation>, String> {
+        let (Some(setup), Some(end)) = (&self.run_out, &run.end) else {
+            return Ok(Vec::new());
+        };
+        let basis = &self.basis;
+        let out = setup.drive(
+            &setup.baseline_choice(&basis.driver),
+            Some(end),
+            &basis.plan.target,
+            &Crew {
+                vehicle,
+                envelope: &basis.envelope,
+                driver: &basis.driver,
+                config: &self.config,
+            },
+        )?;
+        Ok(out.result.summary.violations)
+    }
+
+    /// The run-out's violations for a decision vector's run.
+    pub fn run_out(&self, x: &[f64], run: &SectionRun) -> Result<Vec<Violation>, String> {
+        let (_, _, vehicle) = self.decode(x)?;
+        self.run_out_of(&vehicle, run)
+    }
+
+    /// The baseline's evaluation (its run and its run-out).
+    pub fn baseline_evaluation(&self) -> Evaluation {
+        self.score(&self.baseline, &self.baseline_run_out)
+    }
+
+    /// The evaluation of a run and its run-out's violations.
+    pub fn score(&self, run: &SectionRun, run_out: &[Violation]) -> Evaluation {
         let (base_t, base_v) = self.baseline_time_and_speed();
         let s = &run.result.summary;
         // A run that stopped is timed from crossing A too: the time from crossing A
@@ -622,7 +687,7 @@ impl SectionProblem {
             base_t,
             base_v,
             &s.violations,
-            (0.0, Vec::new()),
+            run_out_extra(run_out),
         )
     }
 
@@ -655,6 +720,49 @@ impl SectionProblem {
     }
 }
 
+/// The run-out past C of a section: the next `run_out_m` of the lap from its
+/// C (wrapping past the start line).
+fn run_out_setup(
+    basis: &LapBasis,
+    setup: &SectionSetup,
+    options: &SectionOptions,
+) -> Result<Option<SectionSetup>, String> {
+    if options.run_out_m <= 0.0 {
+        return Ok(None);
+    }
+    let l = basis.circuit.length_m();
+    let window = setup
+        .track
+        .circuit()
+        .expect("a circuit section knows its window");
+    let c = (window.from_m + setup.track.point_c_m()).rem_euclid(l);
+    let from = if c < l { c } else { 0.0 };
+    let to = from + options.run_out_m;
+    let spec = SectionSpec {
+        from_m: from,
+        to_m: if to > l { to - l } else { to },
+        point_b_m: None,
+    };
+    SectionSetup::new(&basis.plan, &spec, options.knot_spacing_m)
+        .map(Some)
+        .map_err(|e| format!("run_out_m: {e}"))
+}
+
+/// A run-out's violations as the paper score's extra constraint: their sum,
+/// and their reasons marked as the run-out's.
+fn run_out_extra(run_out: &[Violation]) -> (f64, Vec<String>) {
+    if run_out.is_empty() {
+        return (0.0, Vec::new());
+    }
+    let own = paper_score(1.0, 1.0, 1.0, 1.0, run_out, (0.0, Vec::new()));
+    if own.violation > 0.0 {
+        let why = own.failure.unwrap_or_default();
+        (own.violation, vec![format!("run-out past C: {why}")])
+    } else {
+        (0.0, Vec::new())
+    }
+}
+
 impl Problem for SectionProblem {
     fn name(&self) -> &str {
         NAME
@@ -665,8 +773,11 @@ impl Problem for SectionProblem {
     }
 
     fn evaluate(&self, x: &[f64]) -> Evaluation {
-        match self.run(x, None) {
-            Ok(r) => self.score(&r),
+        let scored = self
+            .run(x, None)
+            .and_then(|r| Ok((self.run_out(x, &r)?, r)));
+        match scored {
+            Ok((run_out, r)) => self.score(&r, &run_out),
             Err(reason) => Evaluation::failed(reason),
         }
     }

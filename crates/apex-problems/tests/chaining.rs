@@ -13,8 +13,10 @@ use apex_sim::lap::SectionSetup;
 /// section's baseline instead, and the next section's baseline is feasible.
 #[test]
 fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
+    // Scored to C alone, as the search would see it without the run-out.
     let template = SectionOptions {
         track: Some("Norisring".into()),
+        run_out_m: 0.0,
         ..SectionOptions::default()
     };
     let basis = LapBasis::new(&template).unwrap();
@@ -38,7 +40,7 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
     x[last_knot] = *lower;
 
     let run = problem.run(&x, None).unwrap();
-    let evaluation = problem.score(&run);
+    let evaluation = problem.score(&run, &[]);
     assert!(evaluation.is_feasible(), "{evaluation:?}");
     let end = run.end.expect("reaches C");
     assert!(
@@ -62,4 +64,41 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
     assert!(problem.baseline_is_feasible_on(&next, &chosen.end).unwrap());
     // The front recorded is the one offered, whatever was chosen.
     assert_eq!(chosen.front.len(), 1);
+}
+
+/// The same exit under the default run-out (40 m past C driven by the lap
+/// driver from the run's end) is infeasible, and says why; the baseline stays
+/// feasible.
+#[test]
+fn the_run_out_past_c_makes_an_undrivable_exit_infeasible() {
+    let options = SectionOptions {
+        track: Some("Norisring".into()),
+        ..SectionOptions::default()
+    };
+    assert_eq!(options.run_out_m, 40.0);
+    let basis = LapBasis::new(&options).unwrap();
+    let sections = lap_sections(&basis, &LapSettings::default()).unwrap();
+    let options = SectionOptions {
+        from_m: sections[0].from_m,
+        to_m: sections[0].to_m,
+        ..options
+    };
+    let problem = SectionProblem::with_basis(options, basis).unwrap();
+    let variables = &problem.spec().variables;
+    let last_knot = variables
+        .iter()
+        .rposition(|v| v.name().starts_with("offset"))
+        .expect("knot offsets");
+    let mut x = problem.baseline_x().to_vec();
+    let Variable::Real { lower, .. } = &variables[last_knot] else {
+        panic!("an offset is real")
+    };
+    x[last_knot] = *lower;
+    let evaluation = problem.evaluate(&x);
+    assert!(!evaluation.is_feasible(), "{evaluation:?}");
+    let why = evaluation.failure.clone().unwrap_or_default();
+    assert!(why.contains("run-out past C"), "{why}");
+    assert!(evaluation.violation > 0.0 && evaluation.violation.is_finite());
+    assert!(problem.baseline_evaluation().is_feasible());
+    assert!(problem.evaluate(problem.baseline_x()).is_feasible());
 }

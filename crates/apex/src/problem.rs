@@ -157,7 +157,15 @@ fn show_section(options: Option<&str>, free: Vec<String>, json: bool) -> CliResu
             "section {:.1}–{:.1} m: minimise w1 = tAC / {time_s:.3} s and w2 = {exit_kmh:.2} km/h / vC",
             o.from_m, o.to_m
         );
-        println!("constraints: c1 bounds; c2 on the road the whole way; c3 no lock; c5 no spin; C reached\n");
+        let run_out = if o.run_out_m > 0.0 {
+            format!(
+                "; the lap driver can drive on {:.0} m past C from the run's end",
+                o.run_out_m
+            )
+        } else {
+            String::new()
+        };
+        println!("constraints: c1 bounds; c2 on the road the whole way; c3 no lock; c5 no spin; C reached{run_out}\n");
         print!("{}", variable_rows(&table));
     }
     Ok(())
