@@ -731,6 +731,12 @@ fn run_out_setup(
         return Ok(None);
     }
     let l = basis.circuit.length_m();
+    if options.run_out_m > l - 10.0 {
+        return Err(format!(
+            "run_out_m: {} m leaves less than 10 m of the {l:.1}-m lap",
+            options.run_out_m
+        ));
+    }
     let window = setup
         .track
         .circuit()

@@ -102,3 +102,52 @@ fn the_run_out_past_c_makes_an_undrivable_exit_infeasible() {
     assert!(problem.baseline_evaluation().is_feasible());
     assert!(problem.evaluate(problem.baseline_x()).is_feasible());
 }
+
+/// A run-out out of its range, or as long as a small circuit's lap, is
+/// refused with the option's name.
+#[test]
+fn a_run_out_out_of_range_is_refused_by_name() {
+    for bad in [-1.0, 200.5, f64::NAN] {
+        let o = SectionOptions {
+            track: Some("Norisring".into()),
+            from_m: 0.0,
+            to_m: 300.0,
+            run_out_m: bad,
+            ..SectionOptions::default()
+        };
+        let e = o.validate().unwrap_err();
+        assert!(e.contains("run_out_m"), "{e}");
+    }
+    // A 150-m oval (two 25-m straights, radius 16 m), 5 m either side.
+    let (straight, radius) = (25.0, 16.0);
+    let lap = 2.0 * straight + std::f64::consts::TAU * radius;
+    let n = 75;
+    let mut csv = String::from("# x_m,y_m,w_tr_right_m,w_tr_left_m\n");
+    for i in 0..n {
+        let s = i as f64 * lap / n as f64;
+        let half = straight + std::f64::consts::PI * radius;
+        let (x, y) = if s < straight {
+            (s, 0.0)
+        } else if s < half {
+            let a = (s - straight) / radius;
+            (straight + radius * a.sin(), radius - radius * a.cos())
+        } else if s < half + straight {
+            (straight - (s - half), 2.0 * radius)
+        } else {
+            let a = (s - half - straight) / radius;
+            (-radius * a.sin(), radius + radius * a.cos())
+        };
+        csv.push_str(&format!("{x},{y},5.0,5.0\n"));
+    }
+    let o = SectionOptions {
+        track_csv: Some(csv),
+        track_name: Some("oval.csv".into()),
+        line: "centre".into(),
+        from_m: 0.0,
+        to_m: 60.0,
+        run_out_m: 150.0,
+        ..SectionOptions::default()
+    };
+    let e = SectionProblem::new(o).expect_err("refused");
+    assert!(e.contains("run_out_m"), "{e}");
+}
