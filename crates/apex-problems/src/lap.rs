@@ -20,8 +20,9 @@
 //! from its end state (the next section's baseline, seeded into its search)
 //! is not feasible: a fast exit that leaves the car where the next corner
 //! cannot be driven would leave the next search without a feasible point to
-//! start from. Only when every feasible point is passed over is the best by
-//! the rule taken anyway. The chained lap time is the sum of the section times, each from crossing its
+//! start from. The best [`MAX_TRIED`] points are tried, then the section's
+//! own baseline; when none qualifies the best point is taken anyway. The
+//! chained lap time is the sum of the section times, each from crossing its
 //! A to crossing its C; one run of the whole lap with the chosen solutions,
 //! switching at the section boundaries, reproduces it.
 //!
@@ -209,6 +210,7 @@ impl LapState {
         // (the lap driver's own run) if it is feasible.
         let mut tried: Vec<&[f64]> = ranked(problem, front, next.as_ref())
             .into_iter()
+            .take(MAX_TRIED)
             .map(|i| front[i].x.as_slice())
             .collect();
         let Some(&best) = tried.first() else {
@@ -222,6 +224,7 @@ impl LapState {
             tried.push(problem.baseline_x());
         }
         let mut pick = None;
+        let mut best_run = None;
         for x in tried {
             let run = problem.run(x, None)?;
             let drivable = match (&run.end, &next) {
@@ -233,10 +236,11 @@ impl LapState {
                 pick = Some((x, run));
                 break;
             }
+            best_run.get_or_insert(run);
         }
         let (x, run) = match pick {
             Some(p) => p,
-            None => (best, problem.run(best, None)?),
+            None => (best, best_run.expect("the best point is tried first")),
         };
         let (time_s, end) = match (run.time_s, run.end) {
             (Some(t), Some(e)) => (t, e),
@@ -274,6 +278,13 @@ impl LapState {
         Ok(())
     }
 }
+
+/// Most front points whose end the chaining rule checks before it falls back
+/// to the section's baseline: each check is a run of the section and one of
+/// the next, done where the lap is recorded (the coordinator's setup pool),
+/// so their number must not grow with the population. A judgement: 9 of 9
+/// points were passed over on the one lap seen to need it.
+pub const MAX_TRIED: usize = 8;
 
 /// The chaining rule (module doc): the feasible front points' indices, best
 /// first by section time plus the next section's QSS time from the exit speed.
@@ -538,7 +549,7 @@ pub struct LapReport {
 }
 
 /// The chaining rule in one sentence, for reports.
-pub const CHAINING_RULE: &str = "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest), passing over a point from whose end the next section's baseline is not feasible (then the section's baseline, then the best regardless)";
+pub const CHAINING_RULE: &str = "sections in driving order, each from the whole state where the previous chosen solution crossed its end; chosen: the feasible front point with the least section time plus the next section's QSS target time from its exit speed (the last section: the fastest), passing over a point from whose end the next section's baseline is not feasible (the best 8 tried, then the section's baseline, then the best regardless)";
 
 impl LapReport {
     /// The report of a finished lap, its baseline lap time and its one-run

@@ -597,19 +597,51 @@ impl SectionProblem {
     /// Drives the section with a decision vector (a trace every `record_s`).
     pub fn run(&self, x: &[f64], record_s: Option<f64>) -> Result<SectionRun, String> {
         let (choice, driver, vehicle) = self.decode(x)?;
+        self.drive_decoded(&choice, &driver, &vehicle, record_s)
+    }
+
+    fn drive_decoded(
+        &self,
+        choice: &SectionChoice,
+        driver: &ClosedLoopFile,
+        vehicle: &Vehicle,
+        record_s: Option<f64>,
+    ) -> Result<SectionRun, String> {
         let config = SimConfig {
             record_interval_s: record_s,
             ..self.config
         };
         self.setup.drive(
-            &choice,
+            choice,
             self.options.start.as_ref(),
             &self.basis.plan.target,
             &Crew {
-                vehicle: &vehicle,
+                vehicle,
                 envelope: &self.basis.envelope,
-                driver: &driver,
+                driver,
                 config: &config,
+            },
+        )
+    }
+
+    /// The lap driver's own run of `setup` (another window of this lap) from
+    /// `start` with `vehicle`: a next section's baseline, or a run-out.
+    fn lap_driver_run(
+        &self,
+        setup: &SectionSetup,
+        start: &ChainState,
+        vehicle: &Vehicle,
+    ) -> Result<SectionRun, String> {
+        let basis = &self.basis;
+        setup.drive(
+            &setup.baseline_choice(&basis.driver),
+            Some(start),
+            &basis.plan.target,
+            &Crew {
+                vehicle,
+                envelope: &basis.envelope,
+                driver: &basis.driver,
+                config: &self.config,
             },
         )
     }
@@ -622,21 +654,8 @@ impl SectionProblem {
         next: &SectionSetup,
         start: &ChainState,
     ) -> Result<bool, String> {
-        let basis = &self.basis;
-        let run = next.drive(
-            &next.baseline_choice(&basis.driver),
-            Some(start),
-            &basis.plan.target,
-            &Crew {
-                vehicle: &basis.vehicle,
-                envelope: &basis.envelope,
-                driver: &basis.driver,
-                config: &self.config,
-            },
-        )?;
-        let s = &run.result.summary;
-        Ok(run.time_s.is_some()
-            && paper_score(1.0, 1.0, 1.0, 1.0, &s.violations, (0.0, Vec::new())).is_feasible())
+        let run = self.lap_driver_run(next, start, &self.basis.vehicle)?;
+        Ok(run.time_s.is_some() && constraints_of(&run.result.summary.violations).is_feasible())
     }
 
     /// The violations of the run-out past C from where `run` crossed C
@@ -646,25 +665,11 @@ impl SectionProblem {
         let (Some(setup), Some(end)) = (&self.run_out, &run.end) else {
             return Ok(Vec::new());
         };
-        let basis = &self.basis;
-        let out = setup.drive(
-            &setup.baseline_choice(&basis.driver),
-            Some(end),
-            &basis.plan.target,
-            &Crew {
-                vehicle,
-                envelope: &basis.envelope,
-                driver: &basis.driver,
-                config: &self.config,
-            },
-        )?;
-        Ok(out.result.summary.violations)
-    }
-
-    /// The run-out's violations for a decision vector's run.
-    pub fn run_out(&self, x: &[f64], run: &SectionRun) -> Result<Vec<Violation>, String> {
-        let (_, _, vehicle) = self.decode(x)?;
-        self.run_out_of(&vehicle, run)
+        Ok(self
+            .lap_driver_run(setup, end, vehicle)?
+            .result
+            .summary
+            .violations)
     }
 
     /// The baseline's evaluation (its run and its run-out).
@@ -754,13 +759,18 @@ fn run_out_setup(
         .map_err(|e| format!("run_out_m: {e}"))
 }
 
+/// The paper score's constraint part of `violations` alone (objectives 1, 1).
+fn constraints_of(violations: &[Violation]) -> Evaluation {
+    paper_score(1.0, 1.0, 1.0, 1.0, violations, (0.0, Vec::new()))
+}
+
 /// A run-out's violations as the paper score's extra constraint: their sum,
 /// and their reasons marked as the run-out's.
 fn run_out_extra(run_out: &[Violation]) -> (f64, Vec<String>) {
     if run_out.is_empty() {
         return (0.0, Vec::new());
     }
-    let own = paper_score(1.0, 1.0, 1.0, 1.0, run_out, (0.0, Vec::new()));
+    let own = constraints_of(run_out);
     if own.violation > 0.0 {
         let why = own.failure.unwrap_or_default();
         (own.violation, vec![format!("run-out past C: {why}")])
@@ -779,9 +789,10 @@ impl Problem for SectionProblem {
     }
 
     fn evaluate(&self, x: &[f64]) -> Evaluation {
-        let scored = self
-            .run(x, None)
-            .and_then(|r| Ok((self.run_out(x, &r)?, r)));
+        let scored = self.decode(x).and_then(|(choice, driver, vehicle)| {
+            let run = self.drive_decoded(&choice, &driver, &vehicle, None)?;
+            Ok((self.run_out_of(&vehicle, &run)?, run))
+        });
         match scored {
             Ok((run_out, r)) => self.score(&r, &run_out),
             Err(reason) => Evaluation::failed(reason),

@@ -2,21 +2,18 @@
 //! leave the car where the next section can be driven.
 
 use apex_opt::{Individual, Problem, Variable};
-use apex_problems::lap::{lap_sections, LapSettings, LapState};
+use apex_problems::lap::{lap_sections, LapSettings, LapState, CHAINING_RULE, MAX_TRIED};
 use apex_problems::section::{LapBasis, SectionOptions, SectionProblem};
+use apex_sim::circuit::SectionSpec;
 use apex_sim::lap::SectionSetup;
 
-/// Norisring's first section with its last knot at the edge of its range
-/// (the road's edge at C, as the search finds when it is scored to C only)
-/// is feasible, but the lap driver cannot drive the next section from where
-/// it leaves the car. Offered a front of that point alone, the lap takes the
-/// section's baseline instead, and the next section's baseline is feasible.
-#[test]
-fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
-    // Scored to C alone, as the search would see it without the run-out.
+/// Norisring's first section (its run-out `run_out_m`), the lap's sections,
+/// and the decision vector of the baseline with the last knot moved to the
+/// lower end of its range: the road's edge at C.
+fn edge_exit(run_out_m: f64) -> (LapBasis, Vec<SectionSpec>, SectionProblem, Vec<f64>) {
     let template = SectionOptions {
         track: Some("Norisring".into()),
-        run_out_m: 0.0,
+        run_out_m,
         ..SectionOptions::default()
     };
     let basis = LapBasis::new(&template).unwrap();
@@ -24,10 +21,9 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
     let options = SectionOptions {
         from_m: sections[0].from_m,
         to_m: sections[0].to_m,
-        ..template.clone()
+        ..template
     };
-    let problem = SectionProblem::with_basis(options.clone(), basis.clone()).unwrap();
-    let next = SectionSetup::new(&basis.plan, &sections[1], options.knot_spacing_m).unwrap();
+    let problem = SectionProblem::with_basis(options, basis.clone()).unwrap();
     let variables = &problem.spec().variables;
     let last_knot = variables
         .iter()
@@ -38,7 +34,20 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
         panic!("an offset is real")
     };
     x[last_knot] = *lower;
+    (basis, sections, problem, x)
+}
 
+/// Norisring's first section with its last knot at the edge of its range
+/// (the road's edge at C, as the search finds when it is scored to C only)
+/// is feasible, but the lap driver cannot drive the next section from where
+/// it leaves the car. Offered a front of that point alone, the lap takes the
+/// section's baseline instead, and the next section's baseline is feasible.
+#[test]
+fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
+    // Scored to C alone, as the search would see it without the run-out.
+    let (basis, sections, problem, x) = edge_exit(0.0);
+    let next =
+        SectionSetup::new(&basis.plan, &sections[1], problem.options().knot_spacing_m).unwrap();
     let run = problem.run(&x, None).unwrap();
     let evaluation = problem.score(&run, &[]);
     assert!(evaluation.is_feasible(), "{evaluation:?}");
@@ -64,6 +73,10 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
     assert!(problem.baseline_is_feasible_on(&next, &chosen.end).unwrap());
     // The front recorded is the one offered, whatever was chosen.
     assert_eq!(chosen.front.len(), 1);
+    assert!(
+        CHAINING_RULE.contains(&format!("the best {MAX_TRIED} tried")),
+        "the rule as reported names how many points are tried"
+    );
 }
 
 /// The same exit under the default run-out (40 m past C driven by the lap
@@ -71,29 +84,8 @@ fn a_section_end_the_next_section_cannot_be_driven_from_is_passed_over() {
 /// feasible.
 #[test]
 fn the_run_out_past_c_makes_an_undrivable_exit_infeasible() {
-    let options = SectionOptions {
-        track: Some("Norisring".into()),
-        ..SectionOptions::default()
-    };
-    assert_eq!(options.run_out_m, 40.0);
-    let basis = LapBasis::new(&options).unwrap();
-    let sections = lap_sections(&basis, &LapSettings::default()).unwrap();
-    let options = SectionOptions {
-        from_m: sections[0].from_m,
-        to_m: sections[0].to_m,
-        ..options
-    };
-    let problem = SectionProblem::with_basis(options, basis).unwrap();
-    let variables = &problem.spec().variables;
-    let last_knot = variables
-        .iter()
-        .rposition(|v| v.name().starts_with("offset"))
-        .expect("knot offsets");
-    let mut x = problem.baseline_x().to_vec();
-    let Variable::Real { lower, .. } = &variables[last_knot] else {
-        panic!("an offset is real")
-    };
-    x[last_knot] = *lower;
+    assert_eq!(SectionOptions::default().run_out_m, 40.0);
+    let (_, _, problem, x) = edge_exit(40.0);
     let evaluation = problem.evaluate(&x);
     assert!(!evaluation.is_feasible(), "{evaluation:?}");
     let why = evaluation.failure.clone().unwrap_or_default();
