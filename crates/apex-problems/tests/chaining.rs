@@ -110,6 +110,16 @@ fn a_run_out_out_of_range_is_refused_by_name() {
         let e = o.validate().unwrap_err();
         assert!(e.contains("run_out_m"), "{e}");
     }
+    for edge in [0.0, 200.0] {
+        let o = SectionOptions {
+            track: Some("Norisring".into()),
+            from_m: 0.0,
+            to_m: 300.0,
+            run_out_m: edge,
+            ..SectionOptions::default()
+        };
+        assert_eq!(o.validate(), Ok(()), "{edge} m is in range");
+    }
     // A 150-m oval (two 25-m straights, radius 16 m), 5 m either side.
     let (straight, radius) = (25.0, 16.0);
     let lap = 2.0 * straight + std::f64::consts::TAU * radius;
