@@ -1,6 +1,7 @@
 //! Bit-identity check for speed work: prints digests of the paper's corner
 //! baseline (full 10-ms trace, end state, summary) and of a Brands Hatch flying
-//! lap (envelope, trace, end state, summary). Two builds that print the same
+//! lap (envelope, trace, end state, summary), and of each shipped circuit's
+//! import, kept racing line and QSS bound. Two builds that print the same
 //! lines computed the same bits.
 //!
 //! ```text
@@ -8,7 +9,8 @@
 //! ```
 mod shared;
 
-use apex_sim::lap::drive_lap;
+use apex_sim::circuit::{Circuit, ReferenceLine};
+use apex_sim::lap::{drive_lap, LapBound};
 use apex_sim::{Scenario, SimConfig, SimResult};
 
 /// FNV-1a over the `Debug` text (`{:?}` of an `f64` round-trips its bits).
@@ -84,6 +86,28 @@ fn main() -> Result<(), String> {
             digest(&format!("{:?}", lap.result.trace))
         );
         print_digests(name, &lap.result);
+    }
+    // Each shipped circuit's import, kept racing line and QSS bound (what
+    // `apex lap qss` computes), bit for bit.
+    for name in ["BrandsHatch", "Norisring", "Oschersleben"] {
+        let text = shared::read(&format!("{name}.csv"))?;
+        let circuit =
+            Circuit::from_csv(&format!("{name}.csv"), &text).map_err(|e| e.to_string())?;
+        let raceline = shared::read(&format!("{name}_raceline.csv"))?;
+        let line =
+            ReferenceLine::from_raceline_csv(&circuit, &format!("{name}_raceline.csv"), &raceline)
+                .map_err(|e| e.to_string())?;
+        let bound = LapBound::new(&circuit, &line, &bh.vehicle, &bh.envelope, &bh.driver);
+        println!(
+            "{name} table:  {}",
+            digest(&format!("{:?}", circuit.table()))
+        );
+        println!("{name} line:   {}", digest(&format!("{:?}", bound.line)));
+        println!(
+            "{name} bound:  {} qss {:?} s",
+            digest(&format!("{:?}", bound.bound)),
+            bound.qss_lap_time_s()
+        );
     }
     Ok(())
 }

@@ -529,14 +529,14 @@ impl FittedCurve {
     /// Arc length at parameter `t` ∈ [0, period).
     fn s_of_t(&self, t: f64) -> f64 {
         let dt = self.dt();
-        let g = ((t / dt).floor() as usize).min(self.grid_s.len() - 2);
+        // `as usize` is the floor here (0 below zero), without a call to `floor`.
+        let g = ((t / dt) as usize).min(self.grid_s.len() - 2);
         self.grid_s[g] + self.arc(g as f64 * dt, t)
     }
 
     /// Position, first and second derivatives at parameter `t`.
     fn eval(&self, t: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
-        let (x, dx, ddx) = self.x.eval(t);
-        let (y, dy, ddy) = self.y.eval(t);
+        let ((x, dx, ddx), (y, dy, ddy)) = PeriodicSpline::eval_pair(&self.x, &self.y, t);
         ([x, y], [dx, dy], [ddx, ddy])
     }
 
@@ -808,11 +808,25 @@ impl Circuit {
         self.turn_rad
     }
 
+    /// The lap and table index of unwrapped table index `k`: `k` divided by
+    /// the table's length, rounding down, and the remainder. Projections walk
+    /// the first laps, so those are found without a division.
+    #[inline]
+    fn lap_and_index(&self, k: i64) -> (i64, usize) {
+        let n = self.table.len() as i64;
+        if (0..n).contains(&k) {
+            (0, k as usize)
+        } else if (n..2 * n).contains(&k) {
+            (1, (k - n) as usize)
+        } else {
+            (k.div_euclid(n), k.rem_euclid(n) as usize)
+        }
+    }
+
     /// Table point `k` of the unwrapped lap (any integer: whole laps on add 2π·turns).
     fn point_unwrapped(&self, k: i64) -> CentrePoint {
-        let n = self.table.len() as i64;
-        let lap = k.div_euclid(n);
-        let p = self.table[k.rem_euclid(n) as usize];
+        let (lap, index) = self.lap_and_index(k);
+        let p = self.table[index];
         CentrePoint {
             s_m: k as f64 * self.spacing_m,
             heading_rad: p.heading_rad + lap as f64 * self.turn_rad,
@@ -823,13 +837,22 @@ impl Circuit {
     /// Centre-line point at lap position `s` (any real: it wraps).
     pub fn point_at(&self, s_m: f64) -> CentrePoint {
         let f = s_m / self.spacing_m;
-        let k = f.floor();
+        // Truncation is the floor for f ≥ 0 (the common case; no call to `floor`).
+        let k = if (0.0..4.0e15).contains(&f) {
+            (f as i64) as f64
+        } else {
+            f.floor()
+        };
         let t = f - k;
         let a = self.point_unwrapped(k as i64);
         let b = self.point_unwrapped(k as i64 + 1);
         let lerp = |p: f64, q: f64| p + t * (q - p);
         CentrePoint {
-            s_m: s_m.rem_euclid(self.length_m),
+            s_m: if (0.0..self.length_m).contains(&s_m) {
+                s_m
+            } else {
+                s_m.rem_euclid(self.length_m)
+            },
             x_m: lerp(a.x_m, b.x_m),
             y_m: lerp(a.y_m, b.y_m),
             heading_rad: lerp(a.heading_rad, b.heading_rad),
@@ -863,18 +886,22 @@ impl Circuit {
     /// gives a continuous s) and offset `n`. `hint` is an unwrapped table index.
     pub fn project(&self, x_m: f64, y_m: f64, hint: &mut i64) -> (f64, f64) {
         let d2 = |k: i64| {
-            let p = self.point_unwrapped(k);
+            let p = &self.table[self.lap_and_index(k).1];
             (p.x_m - x_m).powi(2) + (p.y_m - y_m).powi(2)
         };
         let mut k = *hint;
         let mut best = d2(k);
         loop {
-            if d2(k + 1) < best {
+            let ahead = d2(k + 1);
+            if ahead < best {
                 k += 1;
-                best = d2(k);
-            } else if d2(k - 1) < best {
+                best = ahead;
+                continue;
+            }
+            let behind = d2(k - 1);
+            if behind < best {
                 k -= 1;
-                best = d2(k);
+                best = behind;
             } else {
                 break;
             }
@@ -1140,7 +1167,13 @@ impl Circuit {
 /// Wraps an angle to (−π, π].
 fn wrap(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
-    let x = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
+    let shifted = a + std::f64::consts::PI;
+    // `rem_euclid` leaves [0, 2π) as it is: skip its `fmod` there.
+    let x = if (0.0..two_pi).contains(&shifted) {
+        shifted
+    } else {
+        shifted.rem_euclid(two_pi)
+    } - std::f64::consts::PI;
     if x <= -std::f64::consts::PI {
         x + two_pi
     } else {

@@ -114,7 +114,9 @@ pub enum EnvelopeError {
 fn on_grid(table: &[f64], speed_ms: f64) -> f64 {
     let last = table.len() - 1;
     let f = (speed_ms / GRID_STEP_MS).clamp(0.0, last as f64);
-    let i = (f.floor() as usize).min(last.saturating_sub(1));
+    // `as usize` truncates, which for f ≥ 0 (and NaN: 0) is the floor,
+    // without a call to `floor` (the baseline x86-64 target has no SSE4.1).
+    let i = (f as usize).min(last.saturating_sub(1));
     let t = f - i as f64;
     table[i] + t * (table[(i + 1).min(last)] - table[i])
 }

@@ -90,7 +90,12 @@ fn cornering_speed(envelope: &Envelope, kappa: f64, use_: EnvelopeUse) -> f64 {
         .sqrt()
         .min(vmax);
     for _ in 0..8 {
-        v = (envelope.lateral_at(v) * use_.lateral / k).sqrt().min(vmax);
+        let next = (envelope.lateral_at(v) * use_.lateral / k).sqrt().min(vmax);
+        // At the fixed point every further step gives these bits again.
+        if next == v {
+            break;
+        }
+        v = next;
     }
     v
 }

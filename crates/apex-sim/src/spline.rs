@@ -36,6 +36,16 @@ pub struct PeriodicSpline {
     knot_spacing: f64,
 }
 
+/// `i mod m` for the small multiples of `m` the cyclic band's indices reach
+/// (a subtraction or two, not a division: these run per point and per knot).
+#[inline]
+fn cyclic(mut i: usize, m: usize) -> usize {
+    while i >= m {
+        i -= m;
+    }
+    i
+}
+
 /// Basis weights of the four coefficients active at local position τ ∈ [0, 1)
 /// of a knot interval, and of their first and second derivatives (per unit τ).
 #[inline]
@@ -104,19 +114,24 @@ impl PeriodicFit {
         // `band[i][slot(i, j)]`, slot = (j − i + 3) mod m, one per column for
         // m < 7 — and laid out column by column, with no triplets to sort.
         let slots = m.min(7);
-        let slot = |i: usize, j: usize| (j + m + 3 - i) % m;
+        let slot = |i: usize, j: usize| cyclic(j + m + 3 - i, m);
         let mut band = vec![[0.0_f64; 7]; m];
         let mut rows = Vec::with_capacity(t.len());
         for &ti in t {
-            let u = ti.rem_euclid(period) / h;
-            let k = (u.floor() as usize).min(m - 1);
+            let u = if (0.0..period).contains(&ti) {
+                ti
+            } else {
+                ti.rem_euclid(period)
+            } / h;
+            // Truncation is the floor of u ≥ 0, without a call to `floor`.
+            let k = (u as usize).min(m - 1);
             let (w, _, _) = basis(u - k as f64);
             // Coefficients k−1, k, k+1, k+2 (mod m) are active.
-            let first = (k + m - 1) % m;
+            let first = if k == 0 { m - 1 } else { k - 1 };
             for (p, wp) in w.iter().enumerate() {
-                let i = (first + p) % m;
+                let i = cyclic(first + p, m);
                 for (q, wq) in w.iter().enumerate() {
-                    band[i][slot(i, (first + q) % m)] += wp * wq;
+                    band[i][slot(i, cyclic(first + q, m))] += wp * wq;
                 }
             }
             rows.push((first, w));
@@ -124,7 +139,7 @@ impl PeriodicFit {
         // λ DᵀD for the cyclic second difference: rows (1, −2, 1) at j−1, j, j+1.
         let d = [1.0, -2.0, 1.0];
         for j in 0..m {
-            let idx = [(j + m - 1) % m, j, (j + 1) % m];
+            let idx = [cyclic(j + m - 1, m), j, cyclic(j + 1, m)];
             for p in 0..3 {
                 for q in 0..3 {
                     band[idx[p]][slot(idx[p], idx[q])] += lambda * d[p] * d[q];
@@ -140,7 +155,7 @@ impl PeriodicFit {
             col_offsets.push(row_indices.len());
             column.clear();
             column.extend((0..slots).map(|sl| {
-                let r = (c + m + sl - 3) % m;
+                let r = cyclic(c + m + sl - 3, m);
                 (r, band[r][slot(r, c)])
             }));
             column.sort_unstable_by_key(|e| e.0);
@@ -166,7 +181,7 @@ impl PeriodicFit {
         let mut rhs = DVector::<f64>::zeros(m);
         for (&(first, w), &yi) in self.rows.iter().zip(y) {
             for (p, wp) in w.iter().enumerate() {
-                rhs[(first + p) % m] += wp * yi;
+                rhs[cyclic(first + p, m)] += wp * yi;
             }
         }
         let c = self.cholesky.solve(&rhs);
@@ -196,7 +211,7 @@ impl PeriodicSpline {
             t.rem_euclid(period) / h
         };
         let k = (u as usize).min(m - 1);
-        ((k + m - 1) % m, u - k as f64)
+        (if k == 0 { m - 1 } else { k - 1 }, u - k as f64)
     }
 
     /// Value and first and second derivatives at parameter `t` (any real: periodic).
@@ -208,12 +223,42 @@ impl PeriodicSpline {
         let (w, dw, ddw) = basis(tau);
         let (mut f, mut df, mut ddf) = (0.0, 0.0, 0.0);
         for p in 0..4 {
-            let c = self.coefficients[(first + p) % m];
+            let c = self.coefficients[cyclic(first + p, m)];
             f += w[p] * c;
             df += dw[p] * c;
             ddf += ddw[p] * c;
         }
         (f, df / h, ddf / (h * h))
+    }
+
+    /// [`Self::eval`] of two splines on the same knots (a curve's x and y)
+    /// at `t`: the same numbers, bit for bit, with the basis found once.
+    #[inline]
+    pub fn eval_pair(
+        x: &PeriodicSpline,
+        y: &PeriodicSpline,
+        t: f64,
+    ) -> ((f64, f64, f64), (f64, f64, f64)) {
+        debug_assert!(
+            x.coefficients.len() == y.coefficients.len() && x.knot_spacing == y.knot_spacing
+        );
+        let m = x.coefficients.len();
+        let h = x.knot_spacing;
+        let (first, tau) = x.locate(t);
+        let (w, dw, ddw) = basis(tau);
+        let (mut fx, mut dfx, mut ddfx) = (0.0, 0.0, 0.0);
+        let (mut fy, mut dfy, mut ddfy) = (0.0, 0.0, 0.0);
+        for p in 0..4 {
+            let i = cyclic(first + p, m);
+            let (cx, cy) = (x.coefficients[i], y.coefficients[i]);
+            fx += w[p] * cx;
+            dfx += dw[p] * cx;
+            ddfx += ddw[p] * cx;
+            fy += w[p] * cy;
+            dfy += dw[p] * cy;
+            ddfy += ddw[p] * cy;
+        }
+        ((fx, dfx / h, ddfx / (h * h)), (fy, dfy / h, ddfy / (h * h)))
     }
 
     /// The first derivatives of two splines on the same knots (a curve's x
@@ -230,7 +275,7 @@ impl PeriodicSpline {
         let dw = slope_basis(tau);
         let (mut dx, mut dy) = (0.0, 0.0);
         for (p, w) in dw.iter().enumerate() {
-            let i = (first + p) % m;
+            let i = cyclic(first + p, m);
             dx += w * x.coefficients[i];
             dy += w * y.coefficients[i];
         }
@@ -347,7 +392,7 @@ mod tests {
     }
 
     #[test]
-    fn slopes_are_the_bits_eval_gives() {
+    fn slopes_and_pairs_are_the_bits_eval_gives() {
         let n = 37;
         let period = 91.0;
         let t: Vec<f64> = (0..n).map(|i| period * i as f64 / n as f64).collect();
@@ -363,6 +408,10 @@ mod tests {
             let (dx, dy) = PeriodicSpline::slopes(&sx, &sy, at);
             assert_eq!(dx.to_bits(), sx.eval(at).1.to_bits(), "x at {at}");
             assert_eq!(dy.to_bits(), sy.eval(at).1.to_bits(), "y at {at}");
+            let (px, py) = PeriodicSpline::eval_pair(&sx, &sy, at);
+            let bits = |v: (f64, f64, f64)| [v.0.to_bits(), v.1.to_bits(), v.2.to_bits()];
+            assert_eq!(bits(px), bits(sx.eval(at)), "x at {at}");
+            assert_eq!(bits(py), bits(sy.eval(at)), "y at {at}");
         }
     }
 
@@ -395,7 +444,7 @@ mod tests {
                 }
             }
             for j in 0..m {
-                let idx = [(j + m - 1) % m, j, (j + 1) % m];
+                let idx = [cyclic(j + m - 1, m), j, cyclic(j + 1, m)];
                 let d = [1.0, -2.0, 1.0];
                 for p in 0..3 {
                     for q in 0..3 {
