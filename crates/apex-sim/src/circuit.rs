@@ -864,11 +864,7 @@ impl Circuit {
 
     /// World position of lap position `s`, offset `n` to the left [m].
     pub fn world_at(&self, s_m: f64, n_m: f64) -> (f64, f64) {
-        let p = self.point_at(s_m);
-        (
-            p.x_m - n_m * p.heading_rad.sin(),
-            p.y_m + n_m * p.heading_rad.cos(),
-        )
+        self.point_at(s_m).world_at(n_m)
     }
 
     /// Smallest and largest total road width [m].
@@ -1441,7 +1437,7 @@ impl ReferenceLine {
                     } else {
                         middle
                     };
-                    let (x, y) = circuit.world_at(s, n);
+                    let (x, y) = q.world_at(n);
                     [x, y]
                 })
                 .collect();

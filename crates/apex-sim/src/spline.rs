@@ -131,7 +131,13 @@ impl PeriodicFit {
             for (p, wp) in w.iter().enumerate() {
                 let i = cyclic(first + p, m);
                 for (q, wq) in w.iter().enumerate() {
-                    band[i][slot(i, cyclic(first + q, m))] += wp * wq;
+                    // With seven or more knots the diagonal is q − p + 3.
+                    let sl = if m >= 7 {
+                        q + 3 - p
+                    } else {
+                        slot(i, cyclic(first + q, m))
+                    };
+                    band[i][sl] += wp * wq;
                 }
             }
             rows.push((first, w));
@@ -142,7 +148,12 @@ impl PeriodicFit {
             let idx = [cyclic(j + m - 1, m), j, cyclic(j + 1, m)];
             for p in 0..3 {
                 for q in 0..3 {
-                    band[idx[p]][slot(idx[p], idx[q])] += lambda * d[p] * d[q];
+                    let sl = if m >= 7 {
+                        q + 3 - p
+                    } else {
+                        slot(idx[p], idx[q])
+                    };
+                    band[idx[p]][sl] += lambda * d[p] * d[q];
                 }
             }
         }
@@ -158,7 +169,10 @@ impl PeriodicFit {
                 let r = cyclic(c + m + sl - 3, m);
                 (r, band[r][slot(r, c)])
             }));
-            column.sort_unstable_by_key(|e| e.0);
+            // Only the columns whose rows wrap round the loop are out of order.
+            if c < 3 || c + 3 >= m {
+                column.sort_unstable_by_key(|e| e.0);
+            }
             for &(r, v) in &column {
                 row_indices.push(r);
                 values.push(v);

@@ -216,6 +216,18 @@ pub struct CentrePoint {
     pub width_right_m: f64,
 }
 
+impl CentrePoint {
+    /// World position `n_m` to the left of this point, along the normal of
+    /// its heading [m].
+    #[inline]
+    pub fn world_at(&self, n_m: f64) -> (f64, f64) {
+        (
+            self.x_m - n_m * self.heading_rad.sin(),
+            self.y_m + n_m * self.heading_rad.cos(),
+        )
+    }
+}
+
 /// Position along the road.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackPosition {
@@ -642,11 +654,7 @@ impl Track {
 
     /// World position of the point at arc length `s`, offset `n` to the left.
     pub fn world_at(&self, s_m: f64, n_m: f64) -> (f64, f64) {
-        let p = self.point_at(s_m);
-        (
-            p.x_m - n_m * p.heading_rad.sin(),
-            p.y_m + n_m * p.heading_rad.cos(),
-        )
+        self.point_at(s_m).world_at(n_m)
     }
 
     /// Projects a world position on the centre line. `hint` is the table index
