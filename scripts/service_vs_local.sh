@@ -11,11 +11,35 @@
 # APEX_BIN=PATH runs another apex binary (an older build, say).
 # WORKER_BATCH=N gives `apex worker` a fixed `--batch N` (default: its own);
 # WORKERS=K runs K worker processes sharing the THREADS (default 1).
+# ROUNDS=R runs the three R times in turn and ends with the median ratios
+# (on a shared machine whose speed drifts, one round's ratios can mislead).
 #
 # Nothing else should run on the machine meanwhile: the ratios are what this
 # measures (issue "The paper's run through the service as fast as on its own").
 set -euo pipefail
 cd "$(dirname "$0")/.."
+rounds=${ROUNDS:-1}
+if [ "$rounds" -gt 1 ]; then
+  all=$(mktemp)
+  status=0
+  for round in $(seq "$rounds"); do
+    echo "round $round of $rounds"
+    ROUNDS=1 "$0" "$@" | tee -a "$all" || status=1
+  done
+  python3 - "$all" <<'PY'
+import re, statistics, sys
+text = open(sys.argv[1]).read()
+up = [float(x) for x in re.findall(r"apex up +[\d.]+ s +([\d.]+)x", text)]
+serve = [float(x) for x in re.findall(r"apex serve \+ workers +[\d.]+ s +([\d.]+)x", text)]
+cpu = [float(x) for x in re.findall(r"\((\d+) us/evaluation\)", text)]
+if up and serve and cpu:
+    print(f"median of {len(up)} rounds: apex up {statistics.median(up):.2f}x, "
+          f"serve + workers {statistics.median(serve):.2f}x, "
+          f"coordinator cpu {statistics.median(cpu):.0f} us/evaluation")
+PY
+  rm -f "$all"
+  exit "$status"
+fi
 evaluations=${1:-10000}
 population=${2:-100}
 threads=${3:-$(nproc)}
