@@ -19,6 +19,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 rounds=${ROUNDS:-1}
+case "$rounds" in
+  '' | *[!0-9]* | 0) echo "ROUNDS must be a whole number of at least 1, not '$rounds'" >&2; exit 2 ;;
+esac
 if [ "$rounds" -gt 1 ]; then
   all=$(mktemp)
   status=0

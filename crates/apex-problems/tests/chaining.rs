@@ -99,26 +99,23 @@ fn the_run_out_past_c_makes_an_undrivable_exit_infeasible() {
 /// refused with the option's name.
 #[test]
 fn a_run_out_out_of_range_is_refused_by_name() {
+    let with_run_out = |run_out_m: f64| SectionOptions {
+        track: Some("Norisring".into()),
+        from_m: 0.0,
+        to_m: 300.0,
+        run_out_m,
+        ..SectionOptions::default()
+    };
     for bad in [-1.0, 200.5, f64::NAN] {
-        let o = SectionOptions {
-            track: Some("Norisring".into()),
-            from_m: 0.0,
-            to_m: 300.0,
-            run_out_m: bad,
-            ..SectionOptions::default()
-        };
-        let e = o.validate().unwrap_err();
+        let e = with_run_out(bad).validate().unwrap_err();
         assert!(e.contains("run_out_m"), "{e}");
     }
     for edge in [0.0, 200.0] {
-        let o = SectionOptions {
-            track: Some("Norisring".into()),
-            from_m: 0.0,
-            to_m: 300.0,
-            run_out_m: edge,
-            ..SectionOptions::default()
-        };
-        assert_eq!(o.validate(), Ok(()), "{edge} m is in range");
+        assert_eq!(
+            with_run_out(edge).validate(),
+            Ok(()),
+            "{edge} m is in range"
+        );
     }
     // A 150-m oval (two 25-m straights, radius 16 m), 5 m either side.
     let (straight, radius) = (25.0, 16.0);

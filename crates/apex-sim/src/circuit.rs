@@ -21,7 +21,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::spline::{penalty_for_cutoff, PeriodicFit, PeriodicSpline};
-use crate::track::{CentrePoint, CircuitWindow, Environment, SectionLayout, Side, Track};
+use crate::track::{
+    wrap_to_pi, CentrePoint, CircuitWindow, Environment, SectionLayout, Side, Track,
+};
 use crate::ParamError;
 
 /// Spacing of a circuit's table [m] (the lap is split into a whole number of
@@ -580,7 +582,7 @@ impl FittedCurve {
             let raw = d[1].atan2(d[0]);
             let heading = match heading_prev {
                 None => raw,
-                Some(prev) => prev + wrap(raw - prev),
+                Some(prev) => prev + wrap_to_pi(raw - prev),
             };
             heading_prev = Some(heading);
             out.push(CurveSample {
@@ -598,7 +600,7 @@ impl FittedCurve {
 /// Total heading change over a closed run of samples (from the last back to the first).
 fn total_turn(samples: &[CurveSample]) -> f64 {
     let last = samples[samples.len() - 1].heading_rad;
-    last + wrap(samples[0].heading_rad - last) - samples[0].heading_rad
+    last + wrap_to_pi(samples[0].heading_rad - last) - samples[0].heading_rad
 }
 
 impl Circuit {
@@ -1160,23 +1162,6 @@ impl Circuit {
     }
 }
 
-/// Wraps an angle to (−π, π].
-fn wrap(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let shifted = a + std::f64::consts::PI;
-    // `rem_euclid` leaves [0, 2π) as it is: skip its `fmod` there.
-    let x = if (0.0..two_pi).contains(&shifted) {
-        shifted
-    } else {
-        shifted.rem_euclid(two_pi)
-    } - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI {
-        x + two_pi
-    } else {
-        x
-    }
-}
-
 /// `BrandsHatch` from `…/BrandsHatch.csv`.
 fn file_stem(file: &str) -> String {
     let base = file.rsplit(['/', '\\']).next().unwrap_or(file);
@@ -1375,7 +1360,7 @@ impl ReferenceLine {
                 let (h0, d0) = (placed[0].0.heading_rad, placed[0].0.s_m);
                 let mut prev_h = h0;
                 for p in &mut placed {
-                    p.0.heading_rad = prev_h + wrap(p.0.heading_rad - prev_h);
+                    p.0.heading_rad = prev_h + wrap_to_pi(p.0.heading_rad - prev_h);
                     prev_h = p.0.heading_rad;
                     p.0.s_m = (p.0.s_m - d0).rem_euclid(length);
                 }

@@ -28,6 +28,7 @@ use crate::envelope::Envelope;
 use crate::line::LineProfile;
 use crate::model::{Vehicle, G};
 use crate::qss::{EnvelopeUse, QssProfile};
+use crate::track::wrap_to_pi;
 use crate::ParamError;
 
 /// The closed-loop driver file (`data/drivers/closed_loop.toml`).
@@ -298,23 +299,6 @@ impl<'a> LineFollower<'a> {
     }
 }
 
-#[inline]
-fn wrap(a: f64) -> f64 {
-    let y = a + std::f64::consts::PI;
-    // rem_euclid(y, 2π) is y itself for 0 ≤ y < 2π: no call to fmod then.
-    let r = if (0.0..std::f64::consts::TAU).contains(&y) {
-        y
-    } else {
-        y.rem_euclid(std::f64::consts::TAU)
-    };
-    let x = r - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI {
-        x + std::f64::consts::TAU
-    } else {
-        x
-    }
-}
-
 impl Driver for LineFollower<'_> {
     fn sample(&mut self, obs: &Observation) {
         let dt = self
@@ -328,7 +312,7 @@ impl Driver for LineFollower<'_> {
         // ---- steering: lookahead feedback on the line, feed-forward on its curvature
         let lp = self.line.at(s);
         let lateral_error = lp.lateral_offset_of(obs.x_m, obs.y_m);
-        let heading_error = wrap(obs.yaw_rad - lp.heading_rad);
+        let heading_error = wrap_to_pi(obs.yaw_rad - lp.heading_rad);
         let lookahead = st.lookahead_min_m.max(st.lookahead_time_s * v);
         let e_la = lateral_error + lookahead * heading_error.sin();
         let ratio = self.vehicle.params.steering.ratio;

@@ -228,6 +228,23 @@ impl CentrePoint {
     }
 }
 
+/// An angle wrapped to (−π, π]: headings compared or made continuous.
+#[inline]
+pub(crate) fn wrap_to_pi(a: f64) -> f64 {
+    let shifted = a + std::f64::consts::PI;
+    // `rem_euclid` leaves [0, 2π) as it is: skip its `fmod` there.
+    let x = if (0.0..std::f64::consts::TAU).contains(&shifted) {
+        shifted
+    } else {
+        shifted.rem_euclid(std::f64::consts::TAU)
+    } - std::f64::consts::PI;
+    if x <= -std::f64::consts::PI {
+        x + std::f64::consts::TAU
+    } else {
+        x
+    }
+}
+
 /// Position along the road.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackPosition {
