@@ -16,6 +16,15 @@ use crate::dialect::{batch_json, encode_error, Column, Dialect, TxKind};
 use crate::engine::Engine;
 use crate::{migrate, Result, StoreError, StoreOptions};
 
+/// How many result rows the connection's thread may queue before it waits
+/// for the reader. sqlx's default is 50, so a query of a generation's
+/// candidates (population 100 and more) handed its rows over one at a time,
+/// each one a wake-up of both threads; a lease, a report and an advance each
+/// read such a set. With room for a whole set the thread runs the query to
+/// its end and the reader takes the rows in one go
+/// (`docs/service-performance.md`, "Rows handed over one at a time").
+const ROW_CHANNEL_ROWS: usize = 4096;
+
 /// The SQLite dialect.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct SqliteDialect;
@@ -166,6 +175,19 @@ async fn check_migrations(pool: &SqlitePool) -> Result<()> {
     Ok(())
 }
 
+/// A pool of at most `connections` connections to one SQLite file. A pooled
+/// connection is not pinged before it is handed out (sqlx's default): it is
+/// a file handle served by a thread of this process, not a socket that a
+/// server or a network can close, and the ping cost a round trip to that
+/// thread on every statement outside a transaction (a lease's reads, the
+/// waiting room's polls).
+fn pool_options(connections: u32, options: &StoreOptions) -> SqlitePoolOptions {
+    SqlitePoolOptions::new()
+        .max_connections(connections)
+        .acquire_timeout(options.acquire_timeout)
+        .test_before_acquire(false)
+}
+
 impl Engine<SqliteDialect> {
     pub(crate) async fn connect(
         url: &str,
@@ -174,7 +196,8 @@ impl Engine<SqliteDialect> {
         let mut base = SqliteConnectOptions::from_str(url)?
             .foreign_keys(true)
             .busy_timeout(options.busy_timeout)
-            .synchronous(SqliteSynchronous::Normal);
+            .synchronous(SqliteSynchronous::Normal)
+            .row_buffer_size(ROW_CHANNEL_ROWS);
         if !url.contains("mode=") {
             base = base.create_if_missing(true);
         }
@@ -182,12 +205,10 @@ impl Engine<SqliteDialect> {
         let migrator = migrate::migrator(migrate::SQLITE).await?;
         if in_memory {
             // An in-memory database dies with its last connection: keep exactly one.
-            let pool = SqlitePoolOptions::new()
-                .max_connections(1)
+            let pool = pool_options(1, options)
                 .min_connections(1)
                 .idle_timeout(None)
                 .max_lifetime(None)
-                .acquire_timeout(options.acquire_timeout)
                 .connect_with(base)
                 .await?;
             check_migrations(&pool).await?;
@@ -197,9 +218,7 @@ impl Engine<SqliteDialect> {
                 reader: pool,
             });
         }
-        let writer = SqlitePoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(options.acquire_timeout)
+        let writer = pool_options(1, options)
             .connect_with(
                 base.clone()
                     .journal_mode(SqliteJournalMode::Wal)
@@ -217,9 +236,7 @@ impl Engine<SqliteDialect> {
         check_migrations(&writer).await?;
         migrator.run(&writer).await?;
         // WAL is a property of the file now; readers must not try to set it.
-        let reader = SqlitePoolOptions::new()
-            .max_connections(options.max_connections.max(1))
-            .acquire_timeout(options.acquire_timeout)
+        let reader = pool_options(options.max_connections.max(1), options)
             .connect_with(base.read_only(true).create_if_missing(false))
             .await?;
         Ok(Engine { writer, reader })
