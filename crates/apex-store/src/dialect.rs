@@ -42,6 +42,18 @@ pub(crate) enum Column<'a> {
 }
 
 impl Column<'_> {
+    /// About how many bytes row `row` takes as JSON (exact for ids, texts
+    /// without escapes and bytes), so that a batch's text is allocated once.
+    fn json_width(&self, row: usize) -> usize {
+        match self {
+            Column::Ids(_) | Column::OptIds(_) => 38,
+            Column::Ints(_) => 20,
+            Column::Texts(v) => v[row].len() + 2,
+            Column::OptTexts(v) => v[row].map_or(4, |t| t.len() + 2),
+            Column::Bytes(v) => 2 * v[row].len() + 2,
+        }
+    }
+
     fn len(&self) -> usize {
         match self {
             Column::Ids(v) => v.len(),
@@ -89,16 +101,25 @@ fn json_text(text: Option<&str>, out: &mut String) {
     };
     out.reserve(text.len() + 2);
     out.push('"');
-    for c in text.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if u32::from(c) < 0x20 => {
-                let _ = write!(out, "\\u{:04x}", u32::from(c));
+    // Runs that need no escape (all of a decision vector's or a result's
+    // text) are copied whole; only `"`, `\` and control characters are
+    // written one by one. All three are ASCII, so a run ends on a char
+    // boundary.
+    let mut run = 0;
+    for (i, b) in text.bytes().enumerate() {
+        if b == b'"' || b == b'\\' || b < 0x20 {
+            out.push_str(&text[run..i]);
+            match b {
+                b'"' => out.push_str("\\\""),
+                b'\\' => out.push_str("\\\\"),
+                _ => {
+                    let _ = write!(out, "\\u{:04x}", b);
+                }
             }
-            c => out.push(c),
+            run = i + 1;
         }
     }
+    out.push_str(&text[run..]);
     out.push('"');
 }
 
@@ -107,7 +128,10 @@ fn json_text(text: Option<&str>, out: &mut String) {
 pub(crate) fn batch_json(columns: &[Column<'_>]) -> String {
     let rows = columns.first().map_or(0, Column::len);
     let tuple = columns.len() > 1;
-    let mut out = String::with_capacity(2 + rows * 16 * columns.len());
+    let width: usize = (0..rows)
+        .map(|row| 3 + columns.iter().map(|c| c.json_width(row) + 1).sum::<usize>())
+        .sum();
+    let mut out = String::with_capacity(2 + width);
     out.push('[');
     for row in 0..rows {
         if row > 0 {
@@ -299,4 +323,52 @@ pub(crate) use shared_impl;
 /// Turns an encoding failure of a parameter into the store's error.
 pub(crate) fn encode_error(e: sqlx::error::BoxDynError) -> StoreError {
     StoreError::Database(sqlx::Error::Encode(e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What `json_each` reads back is what was bound: texts with quotes,
+    /// backslashes, control characters and non-ASCII survive, and the other
+    /// column kinds are written as SQL expects them.
+    #[test]
+    fn a_batch_reads_back_as_bound() {
+        let texts = [
+            "[1.5,-2.0,3e-7]",
+            r#"{"objectives":[1,2],"why":"a \"quoted\" \\ path"}"#,
+            "tab\tnew line\ncarriage\r bell\u{7} unit\u{1f} end",
+            "ünïcödé → ✓",
+            "",
+        ];
+        let id = Uuid::from_u128(0x0123_4567_89ab_cdef_0123_4567_89ab_cdef);
+        let columns = [
+            Column::Texts(texts.to_vec()),
+            Column::OptTexts(vec![Some("x"), None, Some("\""), None, Some("")]),
+            Column::Ints(vec![0, -1, i64::MAX, i64::MIN, 42]),
+            Column::Ids(vec![id; 5]),
+            Column::OptIds(vec![None, Some(id), None, Some(id), None]),
+            Column::Bytes(vec![&[0u8, 255][..], &[], &[16], &[1, 2, 3], &[0xab]]),
+        ];
+        let text = batch_json(&columns);
+        let rows: Vec<serde_json::Value> = serde_json::from_str(&text).expect("valid JSON");
+        assert_eq!(rows.len(), texts.len());
+        let hex = ["00ff", "", "10", "010203", "ab"];
+        for (i, row) in rows.iter().enumerate() {
+            assert_eq!(row[0], serde_json::json!(texts[i]), "row {i}");
+            assert_eq!(
+                row[2],
+                serde_json::json!([0, -1, i64::MAX, i64::MIN, 42][i])
+            );
+            assert_eq!(row[3], serde_json::json!(id.to_string()));
+            assert_eq!(row[5], serde_json::json!(hex[i]));
+        }
+        assert_eq!(rows[1][1], serde_json::Value::Null);
+        assert_eq!(rows[2][1], serde_json::json!("\""));
+        assert_eq!(rows[1][4], serde_json::json!(id.to_string()));
+        assert_eq!(rows[0][4], serde_json::Value::Null);
+        // One column: a flat array.
+        let flat = batch_json(&[Column::Texts(vec!["a\"b", "c"])]);
+        assert_eq!(flat, r#"["a\"b","c"]"#);
+    }
 }
