@@ -17,11 +17,11 @@ use crate::engine::Engine;
 use crate::{migrate, Result, StoreError, StoreOptions};
 
 /// How many result rows the connection's thread may queue before it waits
-/// for the reader. sqlx's default is 50, so a query of a generation's
-/// candidates (population 100 and more) handed its rows over one at a time,
-/// each one a wake-up of both threads; a lease, a report and an advance each
-/// read such a set. With room for a whole set the thread runs the query to
-/// its end and the reader takes the rows in one go
+/// for the reader. sqlx's default is 50, so past the 50th row a query of a
+/// row per candidate (a report's check of its candidates, an advance's read
+/// of the generation's results) handed its rows over one at a time, each a
+/// wake-up of both threads. With room for a whole generation the thread
+/// runs the query to its end and the reader takes the rows as they come
 /// (`docs/service-performance.md`, "Rows handed over one at a time").
 const ROW_CHANNEL_ROWS: usize = 4096;
 
