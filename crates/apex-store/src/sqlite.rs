@@ -4,6 +4,7 @@
 //! would pick the wrong index.
 
 use std::str::FromStr;
+use std::time::Duration;
 
 use sqlx::sqlite::{
     SqliteArguments, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions,
@@ -188,6 +189,45 @@ fn pool_options(connections: u32, options: &StoreOptions) -> SqlitePoolOptions {
         .test_before_acquire(false)
 }
 
+/// WAL pages (4 KiB each) after which the writer checkpoints on its own:
+/// a backstop, 64 MiB, for when the background checkpoints fall behind.
+const WRITER_BACKSTOP_PAGES: &str = "16000";
+
+/// How often the background checkpoint runs.
+const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
+
+/// Copies the WAL back into the database file every [`CHECKPOINT_EVERY`]
+/// on a connection of its own (`PRAGMA wal_checkpoint(PASSIVE)`: it waits
+/// for no reader and no writer), until the writer's pool is closed.
+///
+/// Left to the writer (`wal_autocheckpoint`), the checkpoint ran inside
+/// the commit that crossed the threshold: about every 17 generations of the
+/// paper's corner a report or an advance took 20–25 ms instead of 1–2 ms,
+/// in the barrier between two generations. Here it runs beside the writer,
+/// which keeps appending; once a checkpoint has copied everything and no
+/// reader still uses the old frames, the writer's next transaction starts
+/// the WAL over, so it stays about a second of writes long.
+fn checkpoint_in_background(writer: SqlitePool, checkpointer: SqlitePool) {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        tick.tick().await;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {}
+                _ = writer.close_event() => break,
+            }
+            if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+                .execute(&checkpointer)
+                .await
+            {
+                tracing::warn!(error = %e, "checkpointing the SQLite WAL in the background");
+            }
+        }
+        checkpointer.close().await;
+    });
+}
+
 impl Engine<SqliteDialect> {
     pub(crate) async fn connect(
         url: &str,
@@ -228,13 +268,19 @@ impl Engine<SqliteDialect> {
                     // Temporary tables and indices (sorts, `json_each`)
                     // stay in memory.
                     .pragma("temp_store", "memory")
-                    // Checkpoint every 16 MiB of WAL instead of 4: fewer fsyncs,
-                    // and a page written many times is copied back once.
-                    .pragma("wal_autocheckpoint", "4000"),
+                    // The WAL is checkpointed in the background (see
+                    // `checkpoint_in_background`); the writer checkpoints
+                    // itself only if that falls behind by 64 MiB.
+                    .pragma("wal_autocheckpoint", WRITER_BACKSTOP_PAGES),
             )
             .await?;
         check_migrations(&writer).await?;
         migrator.run(&writer).await?;
+        let checkpointer = pool_options(1, options)
+            .min_connections(0)
+            .connect_with(base.clone().create_if_missing(false))
+            .await?;
+        checkpoint_in_background(writer.clone(), checkpointer);
         // WAL is a property of the file now; readers must not try to set it.
         let reader = pool_options(options.max_connections.max(1), options)
             .connect_with(base.read_only(true).create_if_missing(false))

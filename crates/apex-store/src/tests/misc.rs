@@ -248,3 +248,42 @@ async fn a_role_has_one_holder_until_its_claim_runs_out() {
     })
     .await;
 }
+
+/// The WAL is copied back into the database file in the background: soon
+/// after a write, the database file alone (copied without its `-wal`)
+/// holds it, although the writer's own checkpoint waits for 64 MiB of WAL.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_wal_is_checkpointed_in_the_background() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("busy.db");
+    let store = Store::connect(&format!("sqlite://{}", path.display()))
+        .await
+        .unwrap();
+    store.create_team("checkpointed", T0).await.unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let mut tries = 0;
+    loop {
+        tokio::time::sleep(std::time::Duration::from_millis(250)).await;
+        tries += 1;
+        let copy_dir = tempfile::tempdir().unwrap();
+        let copy = copy_dir.path().join("copy.db");
+        std::fs::copy(&path, &copy).unwrap();
+        // A copy taken while a checkpoint writes may be torn: try again.
+        let found = match Store::connect(&format!("sqlite://{}", copy.display())).await {
+            Ok(c) => {
+                let teams = c.list_teams().await.unwrap_or_default();
+                c.close().await;
+                teams.iter().any(|t| t.name == "checkpointed")
+            }
+            Err(_) => false,
+        };
+        if found {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the team is still only in the WAL after {tries} looks"
+        );
+    }
+    store.close().await;
+}
