@@ -180,8 +180,7 @@ async fn check_migrations(pool: &SqlitePool) -> Result<()> {
 /// connection is not pinged before it is handed out (sqlx's default): it is
 /// a file handle served by a thread of this process, not a socket that a
 /// server or a network can close, and the ping cost a round trip to that
-/// thread on every statement outside a transaction (a lease's reads, the
-/// waiting room's polls).
+/// thread before every read and every transaction.
 fn pool_options(connections: u32, options: &StoreOptions) -> SqlitePoolOptions {
     SqlitePoolOptions::new()
         .max_connections(connections)
@@ -198,7 +197,9 @@ const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
 
 /// Copies the WAL back into the database file every [`CHECKPOINT_EVERY`]
 /// on a connection of its own (`PRAGMA wal_checkpoint(PASSIVE)`: it waits
-/// for no reader and no writer), until the writer's pool is closed.
+/// for no reader and no writer), until the writer's pool is closed or
+/// dropped. The task holds only the pool's close event, so it keeps no
+/// writer alive.
 ///
 /// Left to the writer (`wal_autocheckpoint`), the checkpoint ran inside
 /// the commit that crossed the threshold: about every 17 generations of the
@@ -207,7 +208,8 @@ const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
 /// which keeps appending; once a checkpoint has copied everything and no
 /// reader still uses the old frames, the writer's next transaction starts
 /// the WAL over, so it stays about a second of writes long.
-fn checkpoint_in_background(writer: SqlitePool, checkpointer: SqlitePool) {
+fn checkpoint_in_background(writer: &SqlitePool, checkpointer: SqlitePool) {
+    let mut writer_closed = writer.close_event();
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -215,7 +217,7 @@ fn checkpoint_in_background(writer: SqlitePool, checkpointer: SqlitePool) {
         loop {
             tokio::select! {
                 _ = tick.tick() => {}
-                _ = writer.close_event() => break,
+                _ = &mut writer_closed => break,
             }
             if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
                 .execute(&checkpointer)
@@ -277,10 +279,9 @@ impl Engine<SqliteDialect> {
         check_migrations(&writer).await?;
         migrator.run(&writer).await?;
         let checkpointer = pool_options(1, options)
-            .min_connections(0)
             .connect_with(base.clone().create_if_missing(false))
             .await?;
-        checkpoint_in_background(writer.clone(), checkpointer);
+        checkpoint_in_background(&writer, checkpointer);
         // WAL is a property of the file now; readers must not try to set it.
         let reader = pool_options(options.max_connections.max(1), options)
             .connect_with(base.read_only(true).create_if_missing(false))
