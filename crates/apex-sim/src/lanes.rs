@@ -1,13 +1,15 @@
 //! One number or the wheels' numbers at once.
 //!
-//! The tyre model is written once, over [`Lanes`], and compiled twice: for one
+//! The tyre model is written once, over [`Lanes`], and compiled three times: for one
 //! `f64` (a single tyre, with the standard library's functions) and for
 //! `wide::f64x2` (two wheels in one pass, with SIMD polynomial `atan`, `sin`,
-//! `cos` and `exp`). The model calls the four-wheel form, two passes of two
-//! lanes: the Magic Formula's eleven transcendental functions per tyre were
-//! most of a step's work (`docs/lap.md`, "Speed"). Baseline x86-64 has
-//! two-lane registers, so `f64x4` is two `f64x2` side by side: the same
-//! operations on each lane, with twice the values live at once.
+//! `cos` and `exp`) and for `wide::f64x4`. The model calls the four-wheel form:
+//! the Magic Formula's eleven transcendental functions per tyre were most of
+//! a step's work (`docs/lap.md`, "Speed"). Baseline x86-64 has two-lane
+//! registers, so `f64x4` is two `f64x2` side by side: the same operations on
+//! each lane, with twice the values live at once. The tyre model runs two
+//! passes of `f64x2` on the baseline and one of `f64x4` in a function
+//! compiled for AVX2 (`tyre.rs`).
 //!
 //! The SIMD functions are pure Rust compiled for the target's baseline
 //! instruction set: unlike the C library's, which pick a code path by the

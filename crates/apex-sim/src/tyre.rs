@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use wide::f64x2;
+use wide::{f64x2, f64x4};
 
 use crate::lanes::Lanes;
 use crate::ParamError;
@@ -106,7 +106,24 @@ pub(crate) struct WheelInputs {
 /// A tyre model's coefficients in SIMD lanes, made once for a vehicle.
 #[derive(Debug, Clone)]
 pub(crate) enum WheelCoefficients {
-    MagicFormula52(Coefficients<f64x2>),
+    MagicFormula52(LaneCoefficients),
+}
+
+/// The coefficients splatted for both four-wheel paths: two passes of two
+/// lanes, and one pass of four where the CPU has AVX2.
+#[derive(Debug, Clone)]
+pub(crate) struct LaneCoefficients {
+    pairs: Coefficients<f64x2>,
+    quads: Coefficients<f64x4>,
+}
+
+impl LaneCoefficients {
+    pub(crate) fn of(mf: &MagicFormula52) -> LaneCoefficients {
+        LaneCoefficients {
+            pairs: Coefficients::of(mf),
+            quads: Coefficients::of(mf),
+        }
+    }
 }
 
 impl TyreParams {
@@ -114,7 +131,7 @@ impl TyreParams {
     pub(crate) fn wheel_coefficients(&self) -> WheelCoefficients {
         match self {
             TyreParams::MagicFormula52(mf) => {
-                WheelCoefficients::MagicFormula52(Coefficients::of(mf))
+                WheelCoefficients::MagicFormula52(LaneCoefficients::of(mf))
             }
         }
     }
@@ -530,7 +547,7 @@ impl MagicFormula52 {
             lean_rad: by(|i| i.lean_rad),
             road_friction: by(|i| i.road_friction),
         };
-        let f = self.steady_state_wheels_with(&Coefficients::of(self), &wheels);
+        let f = self.steady_state_wheels_with(&LaneCoefficients::of(self), &wheels);
         std::array::from_fn(|i| TyreForces {
             fx_n: f.fx_n[i],
             fy_n: f.fy_n[i],
@@ -541,15 +558,64 @@ impl MagicFormula52 {
     }
 
     /// [`MagicFormula52::steady_state_wheels`] with the coefficients already
-    /// in lanes (what the vehicle model keeps) and the inputs by quantity:
-    /// two passes of two lanes, the same operations on each lane as four lanes
-    /// in one pass (baseline x86-64 has two-lane registers), with half the
-    /// values live at once, so fewer spilled to the stack.
+    /// in lanes (what the vehicle model keeps) and the inputs by quantity.
+    ///
+    /// Where the CPU has AVX2, one pass of four lanes compiled for it; on
+    /// any other CPU, two passes of two. Each lane runs the same IEEE
+    /// operations either way, so both give the same bits (a test below):
+    /// a worker's results do not depend on the machine it runs on.
     pub(crate) fn steady_state_wheels_with(
         &self,
-        c: &Coefficients<f64x2>,
+        c: &LaneCoefficients,
         inputs: &WheelInputs,
     ) -> WheelForces {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (just checked).
+            return unsafe { self.wheels_avx2(&c.quads, inputs) };
+        }
+        self.wheels_in_pairs(&c.pairs, inputs)
+    }
+
+    /// [`Self::wheels_at_once`] compiled for AVX2 and its three-operand
+    /// (VEX) instructions, without FMA (which would round differently).
+    /// `wide` chose its two-lane instructions when it was compiled, so an
+    /// `f64x4` is still two registers here; what the encoding buys is fewer
+    /// register copies in one pass over all four wheels, which two passes of
+    /// two lanes needed on the baseline instruction set to keep its values in
+    /// registers (`docs/lap.md`, "Speed").
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn wheels_avx2(&self, c: &Coefficients<f64x4>, inputs: &WheelInputs) -> WheelForces {
+        self.wheels_at_once(c, inputs)
+    }
+
+    /// The four wheels in one pass of four lanes.
+    #[inline(always)]
+    fn wheels_at_once(&self, c: &Coefficients<f64x4>, inputs: &WheelInputs) -> WheelForces {
+        let lanes = f64x4::from;
+        let f = self.forces(
+            c,
+            lanes(inputs.fz_n),
+            lanes(inputs.slip_ratio),
+            lanes(inputs.slip_angle_rad),
+            lanes(inputs.lean_rad),
+            lanes(inputs.road_friction),
+        );
+        WheelForces {
+            fx_n: f.fx_n.to_array(),
+            fy_n: f.fy_n.to_array(),
+            mz_nm: f.mz_nm.to_array(),
+            pneumatic_trail_m: f.pneumatic_trail_m.to_array(),
+            slip_stiffness_over_peak: f.slip_stiffness_over_peak.to_array(),
+        }
+    }
+
+    /// The four wheels in two passes of two lanes (baseline x86-64 has
+    /// two-lane registers): the same operations on each lane as four lanes
+    /// in one pass, with half the values live at once, so fewer spilled to
+    /// the stack.
+    fn wheels_in_pairs(&self, c: &Coefficients<f64x2>, inputs: &WheelInputs) -> WheelForces {
         // A closure (not inlined, called twice) measured fewer instructions
         // than two inlined copies or a function of its own.
         let pair = |j: usize| {
@@ -704,5 +770,96 @@ impl TyreModel for MagicFormula52 {
     }
     fn relaxation_lengths_m(&self) -> (f64, f64) {
         (self.relaxation_length_long_m, self.relaxation_length_lat_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::VehicleParams;
+
+    fn shipped() -> MagicFormula52 {
+        let p = VehicleParams::from_toml("shipped", crate::defaults::VEHICLE_TOML).unwrap();
+        let TyreParams::MagicFormula52(mf) = p.tyre;
+        mf
+    }
+
+    /// The four wheels' inputs to try: the model's range densely (loads from
+    /// none to three times nominal, slips past the peaks both ways, leans),
+    /// and the edges a diverging run can hand in (negative and non-finite
+    /// loads, NaN and huge slips).
+    fn wheel_inputs() -> Vec<WheelInputs> {
+        let mut bits: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = move || {
+            bits ^= bits << 13;
+            bits ^= bits >> 7;
+            bits ^= bits << 17;
+            (bits >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let odd = [
+            0.0,
+            -0.0,
+            -500.0,
+            f64::NAN,
+            f64::INFINITY,
+            -f64::INFINITY,
+            1e300,
+            -1e-300,
+        ];
+        let mut all = Vec::new();
+        for k in 0..20_000 {
+            let mut quantity =
+                |lo: f64, hi: f64| -> [f64; 4] { std::array::from_fn(|_| lo + (hi - lo) * next()) };
+            let mut w = WheelInputs {
+                fz_n: quantity(0.0, 12_000.0),
+                slip_ratio: quantity(-1.0, 1.0),
+                slip_angle_rad: quantity(-0.6, 0.6),
+                lean_rad: quantity(-0.1, 0.1),
+                road_friction: quantity(0.5, 1.3),
+            };
+            if k % 10 == 0 {
+                let pick = |i: usize| odd[(k / 10 + i) % odd.len()];
+                w.fz_n[k % 4] = pick(0);
+                w.slip_ratio[(k + 1) % 4] = pick(3);
+                w.slip_angle_rad[(k + 2) % 4] = pick(5);
+                w.lean_rad[(k + 3) % 4] = pick(6);
+            }
+            all.push(w);
+        }
+        all
+    }
+
+    /// The forces' bits, every NaN as one: which NaN an operation with two
+    /// NaN operands returns depends on their order, which the compiler may
+    /// swap, and a NaN force ends a run whatever its sign.
+    fn bits(f: &WheelForces) -> [[u64; 4]; 5] {
+        [
+            f.fx_n,
+            f.fy_n,
+            f.mz_nm,
+            f.pneumatic_trail_m,
+            f.slip_stiffness_over_peak,
+        ]
+        .map(|q| q.map(|x| if x.is_nan() { u64::MAX } else { x.to_bits() }))
+    }
+
+    /// One pass of four lanes — compiled for the baseline here, and for AVX2
+    /// where the CPU has it — gives the bits of two passes of two: a worker's
+    /// results are the same on every x86-64 machine.
+    #[test]
+    fn the_four_wheel_paths_give_the_same_bits() {
+        let mf = shipped();
+        let c = LaneCoefficients::of(&mf);
+        for w in wheel_inputs() {
+            let pairs = bits(&mf.wheels_in_pairs(&c.pairs, &w));
+            assert_eq!(bits(&mf.wheels_at_once(&c.quads, &w)), pairs, "{w:?}");
+            assert_eq!(bits(&mf.steady_state_wheels_with(&c, &w)), pairs, "{w:?}");
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (just checked).
+                let avx2 = unsafe { mf.wheels_avx2(&c.quads, &w) };
+                assert_eq!(bits(&avx2), pairs, "{w:?}");
+            }
+        }
     }
 }
