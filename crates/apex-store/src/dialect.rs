@@ -286,6 +286,16 @@ pub(crate) trait Dialect: Send + Sync + Sized + 'static {
     const LEASES_LEFT: &'static str;
     /// Completes the leases of a batch of one id column.
     const COMPLETE_LEASES: &'static str;
+    /// [`Self::MARK_REPORTED`], [`Self::INSERT_CACHE`] and
+    /// [`Self::COUNT_WORKERS`] in one statement, where the engine has one:
+    /// the time, then the three batches; its count is that of the candidates
+    /// marked. `None`: the three run one after the other (SQLite, in
+    /// process, gains nothing from one).
+    const MARK_REPORTED_CACHING_COUNTING: Option<&'static str>;
+    /// [`Self::LEASES_LEFT`] that also completes the leases of its batch
+    /// that hold nothing any more ([`Self::COMPLETE_LEASES`]), where the
+    /// engine has one statement for both.
+    const LEASES_LEFT_COMPLETING: Option<&'static str>;
 }
 
 /// `impl<D: Dialect> Engine<D> { … }` with the sqlx bounds its statements

@@ -184,6 +184,39 @@ impl Dialect for PgDialect {
          WHERE lease_id = ANY($1::uuid[]) AND status = 'leased' GROUP BY lease_id";
     const COMPLETE_LEASES: &'static str =
         "UPDATE leases SET state = 'completed' WHERE id = ANY($1::uuid[])";
+    // One round trip instead of three. The three statements write
+    // different tables and none reads what another writes; PostgreSQL runs
+    // the main update first and then the unreferenced CTEs in order, so the
+    // rows are locked in the order of the three statements (candidates,
+    // cache keys sorted, workers).
+    const MARK_REPORTED_CACHING_COUNTING: Option<&'static str> = Some(
+        "WITH cached AS ( \
+             INSERT INTO eval_cache (cache_key, team_id, result, created_at) \
+             SELECT u.k, u.t, u.r, $1 FROM UNNEST($6::bytea[], $7::uuid[], $8::text[]) AS u(k, t, r) \
+             ORDER BY u.k, u.t \
+             ON CONFLICT DO NOTHING), \
+         counted AS ( \
+             UPDATE workers w SET evaluations = w.evaluations + v.n, \
+                                  last_seen_at = GREATEST(w.last_seen_at, $1) \
+             FROM UNNEST($9::uuid[], $10::int8[]) AS v(id, n) WHERE w.id = v.id) \
+         UPDATE candidates c SET status = 'done', result = v.result, done_at = $1 \
+         FROM UNNEST($2::uuid[], $3::int8[], $4::text[], $5::uuid[]) \
+              AS v(job_id, candidate_id, result, lease_id) \
+         WHERE c.job_id = v.job_id AND c.candidate_id = v.candidate_id \
+           AND c.lease_id = v.lease_id AND c.status = 'leased'",
+    );
+    // One round trip instead of two. The count reads the candidates as this
+    // transaction's mark left them (an earlier statement); the leases are
+    // locked by it, so nothing else changes what they hold meanwhile.
+    const LEASES_LEFT_COMPLETING: Option<&'static str> = Some(
+        "WITH held AS ( \
+             SELECT lease_id, count(*) AS n FROM candidates \
+             WHERE lease_id = ANY($1::uuid[]) AND status = 'leased' GROUP BY lease_id), \
+         completed AS ( \
+             UPDATE leases SET state = 'completed' \
+             WHERE id = ANY($1::uuid[]) AND id NOT IN (SELECT lease_id FROM held)) \
+         SELECT lease_id, n FROM held",
+    );
 }
 
 impl Engine<PgDialect> {

@@ -157,6 +157,8 @@ impl Dialect for SqliteDialect {
          GROUP BY lease_id";
     const COMPLETE_LEASES: &'static str =
         "UPDATE leases SET state = 'completed' WHERE id IN (SELECT value FROM json_each($1))";
+    const MARK_REPORTED_CACHING_COUNTING: Option<&'static str> = None;
+    const LEASES_LEFT_COMPLETING: Option<&'static str> = None;
 }
 
 /// A schema up to a release newer is fine (expand/contract, see migrate.rs).

@@ -291,58 +291,83 @@ shared_impl! {
         }
         let mut writes = batch_writes(reports, &accepted, &leases, &candidates)?;
         // Fenced write: only candidates still leased under the reported lease.
-        let args = Args::<D>::new().bind(now)?.batch(vec![
+        let done = vec![
             Column::Ids(writes.done.iter().map(|d| d.0 .0).collect()),
             Column::Ints(writes.done.iter().map(|d| d.1).collect()),
             Column::Texts(writes.done.iter().map(|d| d.2).collect()),
             Column::Ids(writes.done.iter().map(|d| d.3 .0).collect()),
-        ])?;
-        let updated = sqlx::query_with(D::MARK_REPORTED, args.0)
-            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
-            .execute(&mut *tx)
-            .await?;
+        ];
+        // Sorted keys: two batches of the same vectors lock cache keys in one order.
+        writes
+            .cache
+            .sort_unstable_by(|a, b| a.0.cmp(b.0).then(a.1.cmp(&b.1)));
+        let cache = vec![
+            Column::Bytes(writes.cache.iter().map(|c| c.0).collect()),
+            Column::Ids(writes.cache.iter().map(|c| c.1 .0).collect()),
+            Column::Texts(writes.cache.iter().map(|c| c.2).collect()),
+        ];
+        let counts = vec![
+            Column::Ids(writes.per_worker.keys().map(|w| w.0).collect()),
+            Column::Ints(writes.per_worker.values().copied().collect()),
+        ];
+        let updated = match D::MARK_REPORTED_CACHING_COUNTING {
+            // One round trip for the three (PostgreSQL).
+            Some(sql) => {
+                let args = Args::<D>::new().bind(now)?.batch(done)?.batch(cache)?.batch(counts)?;
+                sqlx::query_with(sql, args.0)
+                    .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+                    .execute(&mut *tx)
+                    .await?
+            }
+            None => {
+                let args = Args::<D>::new().bind(now)?.batch(done)?;
+                let updated = sqlx::query_with(D::MARK_REPORTED, args.0)
+                    .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+                    .execute(&mut *tx)
+                    .await?;
+                let args = Args::<D>::new().batch(cache)?.bind(now)?;
+                sqlx::query_with(D::INSERT_CACHE, args.0).execute(&mut *tx).await?;
+                let args = Args::<D>::new().bind(now)?.batch(counts)?;
+                sqlx::query_with(D::COUNT_WORKERS, args.0)
+                    .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+                    .execute(&mut *tx)
+                    .await?;
+                updated
+            }
+        };
         if D::rows_affected(&updated) != writes.done.len() as u64 {
             // Cannot happen while this transaction holds the leases.
             return Err(StoreError::Conflict {
                 what: "candidates changed while a report was written".into(),
             });
         }
-        // Sorted keys: two batches of the same vectors lock cache keys in one order.
-        writes
-            .cache
-            .sort_unstable_by(|a, b| a.0.cmp(b.0).then(a.1.cmp(&b.1)));
-        let args = Args::<D>::new()
-            .batch(vec![
-                Column::Bytes(writes.cache.iter().map(|c| c.0).collect()),
-                Column::Ids(writes.cache.iter().map(|c| c.1 .0).collect()),
-                Column::Texts(writes.cache.iter().map(|c| c.2).collect()),
-            ])?
-            .bind(now)?;
-        sqlx::query_with(D::INSERT_CACHE, args.0).execute(&mut *tx).await?;
-        let args = Args::<D>::new().bind(now)?.batch(vec![
-            Column::Ids(writes.per_worker.keys().map(|w| w.0).collect()),
-            Column::Ints(writes.per_worker.values().copied().collect()),
-        ])?;
-        sqlx::query_with(D::COUNT_WORKERS, args.0)
-            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
-            .execute(&mut *tx)
-            .await?;
         // What each accepted lease still holds; the emptied ones are completed.
-        let args = Args::<D>::new().batch(vec![Column::Ids(writes.leases.iter().map(|l| l.0).collect())])?;
-        let left: Vec<(D::Id, i64)> =
-            sqlx::query_as_with(D::LEASES_LEFT, args.0).fetch_all(&mut *tx).await?;
+        let reported = || vec![Column::Ids(writes.leases.iter().map(|l| l.0).collect())];
+        let left: Vec<(D::Id, i64)> = match D::LEASES_LEFT_COMPLETING {
+            // One round trip for both (PostgreSQL).
+            Some(sql) => {
+                let args = Args::<D>::new().batch(reported())?;
+                sqlx::query_as_with(sql, args.0).fetch_all(&mut *tx).await?
+            }
+            None => {
+                let args = Args::<D>::new().batch(reported())?;
+                sqlx::query_as_with(D::LEASES_LEFT, args.0).fetch_all(&mut *tx).await?
+            }
+        };
         let mut remaining: HashMap<LeaseId, i64> = HashMap::with_capacity(left.len());
         for (lease, n) in left {
             remaining.insert(typed::<D, _>("candidates.lease_id", lease)?, n);
         }
-        let emptied: Vec<uuid::Uuid> = writes
-            .leases
-            .iter()
-            .filter(|l| !remaining.contains_key(*l))
-            .map(|l| l.0)
-            .collect();
-        let args = Args::<D>::new().batch(vec![Column::Ids(emptied)])?;
-        sqlx::query_with(D::COMPLETE_LEASES, args.0).execute(&mut *tx).await?;
+        if D::LEASES_LEFT_COMPLETING.is_none() {
+            let emptied: Vec<uuid::Uuid> = writes
+                .leases
+                .iter()
+                .filter(|l| !remaining.contains_key(*l))
+                .map(|l| l.0)
+                .collect();
+            let args = Args::<D>::new().batch(vec![Column::Ids(emptied)])?;
+            sqlx::query_with(D::COMPLETE_LEASES, args.0).execute(&mut *tx).await?;
+        }
         // The job rows last (see above), in id order.
         for (job, (n, _)) in &writes.per_job {
             sqlx::query("UPDATE jobs SET evaluations = evaluations + $1, updated_at = $2 WHERE id = $3")
