@@ -270,6 +270,7 @@ impl Client {
                 problems: vec!["zdt1".into()],
                 threads: 1,
                 worker_id: None,
+                evaluation_version: None,
             })
             .send()
             .await

@@ -214,7 +214,7 @@ pub const ROUTES: &[Route] = &[
     Route {
         method: "post",
         path: "/api/v1/workers",
-        summary: "Register a worker",
+        summary: "Register a worker (one evaluating with another `evaluation_version` than this coordinator: 409)",
         roles: WORKER,
         request: Some("WorkerRegistration"),
         status: 201,
@@ -635,12 +635,19 @@ fn operation(r: &Route) -> Value {
         || r.path.ends_with("/resume")
         || (r.method == "delete" && r.path == "/api/v1/jobs/{id}")
         || (r.method == "delete" && r.path == "/api/v1/workers/{id}")
-        || (r.method == "post" && r.path == "/api/v1/workers")
     {
         responses.insert(
             "409".into(),
             problem_response(
                 "late or repeated report, lease not held, or an illegal status change",
+            ),
+        );
+    }
+    if r.method == "post" && r.path == "/api/v1/workers" {
+        responses.insert(
+            "409".into(),
+            problem_response(
+                "the worker id was registered by another credential, or the worker evaluates with another evaluation version",
             ),
         );
     }

@@ -397,6 +397,17 @@ pub async fn register_worker(
             format!("threads must lie in [1, {MAX_WORKER_THREADS}]"),
         ));
     }
+    let version = reg.evaluation_version.unwrap_or(1);
+    if version != apex_problems::EVALUATION_VERSION {
+        return Err(ApiError::conflict(
+            "evaluation-version-mismatch",
+            format!(
+                "evaluation_version: this worker evaluates with version {version}, this \
+                 coordinator's jobs with version {}: run a worker of the coordinator's release",
+                apex_problems::EVALUATION_VERSION
+            ),
+        ));
+    }
     let problems: Vec<String> = reg
         .problems
         .iter()

@@ -197,6 +197,7 @@ impl CheckedJob {
             state,
             budget_evaluations: self.budget_evaluations,
             estimated_cost: self.estimated_cost,
+            evaluation_version: apex_problems::EVALUATION_VERSION,
         };
         Ok(ValidJob {
             new_job,

@@ -28,6 +28,17 @@ pub enum ProblemError {
     InvalidOptions { problem: String, reason: String },
 }
 
+/// The version of what evaluating a decision vector returns, for every
+/// problem and the same spec: the simulator's equations and numerics, the
+/// shipped vehicle, driver and circuit data, and the problems' scoring. A
+/// coordinator keys its evaluation cache by it (so a release whose results
+/// differ does not answer from an older one's cache) and registers only
+/// workers that evaluate with the same version. A release that changes any
+/// evaluation's result for the same input bumps it; one that changes no
+/// result (`cargo run --release -p apex-sim --example digest` prints the
+/// same lines) keeps it.
+pub const EVALUATION_VERSION: u32 = 1;
+
 /// Every problem name [`build`] accepts.
 pub fn names() -> Vec<&'static str> {
     let mut v = vec![corner::NAME, section::NAME];

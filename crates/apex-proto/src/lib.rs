@@ -457,6 +457,14 @@ pub struct WorkerRegistration {
     /// the coordinator picks a new id.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worker_id: Option<Uuid>,
+    /// The version of what the worker's evaluations return
+    /// (`apex_problems::EVALUATION_VERSION` of its release): a coordinator
+    /// registers only workers of its own version (409 otherwise), so a job
+    /// never mixes results of two versions of the physics. Absent: 1 (the
+    /// workers released before the field, whose results are version 1's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
+    pub evaluation_version: Option<u32>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -67,6 +67,7 @@ async fn run(engine: &str, store: &Store, asks: usize, batch: usize, rounds: usi
             state: "{}".into(),
             budget_evaluations: population as u64,
             estimated_cost: population as u64,
+            evaluation_version: 1,
         };
         let base = (round * population) as u64;
         let candidates: Vec<NewCandidate> = (0..population as u64)

@@ -46,6 +46,7 @@ async fn run(engine: &str, store: &Store, total: u64, workers: usize) {
         state: "{}".into(),
         budget_evaluations: total,
         estimated_cost: total,
+        evaluation_version: 1,
     };
     let candidates: Vec<NewCandidate> = (0..total)
         .map(|id| NewCandidate {

@@ -6,7 +6,7 @@ use std::collections::HashSet;
 
 use serde_json::Value;
 
-use crate::hash::{cache_key, json_hash};
+use crate::hash::{cache_key, json_hash, problem_hash};
 use crate::types::*;
 use crate::{Result, StoreError, MAX_BATCH, MAX_LEASE_MS};
 
@@ -204,11 +204,16 @@ pub(crate) struct EncodedJob {
 pub(crate) fn job(job: &NewJob) -> Result<EncodedJob> {
     name("job name", &job.name)?;
     name("problem name", &job.problem)?;
+    if job.evaluation_version == 0 {
+        return Err(StoreError::InvalidInput(
+            "evaluation_version must be at least 1".into(),
+        ));
+    }
     let budget_evaluations = i64::try_from(job.budget_evaluations)
         .map_err(|_| StoreError::InvalidInput("budget_evaluations exceeds i64::MAX".into()))?;
     Ok(EncodedJob {
         problem_spec: to_json(&job.problem_spec),
-        problem_hash: json_hash(&job.problem_spec),
+        problem_hash: problem_hash(&job.problem_spec, job.evaluation_version),
         algorithm: to_json(&job.algorithm),
         budget: to_json(&job.budget),
         budget_evaluations,

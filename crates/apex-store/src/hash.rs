@@ -63,6 +63,21 @@ pub fn json_hash(value: &Value) -> String {
     sha256_hex(canonical_json(value).as_bytes())
 }
 
+/// The hash of a job's problem: its spec's [`json_hash`] for evaluation
+/// version 1 (the hash from before versions were part of it, so the caches
+/// written then stay valid: their results are version 1's), and for a later
+/// version the hash of the spec and the version together.
+pub fn problem_hash(problem_spec: &Value, evaluation_version: u32) -> String {
+    if evaluation_version == 1 {
+        json_hash(problem_spec)
+    } else {
+        json_hash(&serde_json::json!({
+            "evaluation_version": evaluation_version,
+            "problem": problem_spec,
+        }))
+    }
+}
+
 /// The evaluation cache's key for decision vector `x_hash` of problem
 /// `problem_hash` (both [`json_hash`]es): the first 128 bits of
 /// SHA-256 of `problem_hash ":" x_hash`. 128 bits keep the cache's index small

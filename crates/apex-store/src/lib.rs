@@ -34,6 +34,7 @@
 //!     state: "…optimiser state after the first ask…".into(),
 //!     budget_evaluations: 10_000,
 //!     estimated_cost: 10_000,
+//!     evaluation_version: 1,
 //! };
 //! let first = vec![NewCandidate { id: 0, x: json!([0.1, 0.2]) }];
 //! let job = store.create_job(team, &job, &first, now).await?;
@@ -192,7 +193,7 @@ use std::time::Duration;
 use serde_json::Value;
 
 pub use error::StoreError;
-pub use hash::{cache_key, canonical_json, json_hash, sha256_hex, SECRET_PREFIX};
+pub use hash::{cache_key, canonical_json, json_hash, problem_hash, sha256_hex, SECRET_PREFIX};
 pub use types::*;
 
 /// Short for `Result<T, StoreError>`.

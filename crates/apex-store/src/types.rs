@@ -458,6 +458,11 @@ pub struct NewJob {
     /// Its estimated cost (budget × cost of one evaluation), against the
     /// team's `max_job_cost`.
     pub estimated_cost: u64,
+    /// The version of what evaluating a candidate returns (the
+    /// coordinator's `apex_problems::EVALUATION_VERSION`): part of the
+    /// problem's hash, so the evaluation cache never answers a job with a
+    /// result another version computed ([`crate::problem_hash`]).
+    pub evaluation_version: u32,
 }
 
 /// One candidate to evaluate: the optimiser's id and its decision vector.

@@ -515,6 +515,7 @@ impl Worker {
             problems: self.cfg.registry.names().to_vec(),
             threads: self.cfg.threads.min(u32::MAX as usize) as u32,
             worker_id: self.cfg.worker_id,
+            evaluation_version: Some(apex_problems::EVALUATION_VERSION),
         };
         loop {
             if self.stopping() {

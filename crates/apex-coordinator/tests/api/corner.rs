@@ -29,6 +29,7 @@ async fn corner_job_matches_local_and_serves_a_time_series() {
             problems: vec!["corner".into()],
             threads: 1,
             worker_id: None,
+            evaluation_version: None,
         })
         .send()
         .await

@@ -294,6 +294,7 @@ impl TestApp {
                 problems: problems.iter().map(|p| (*p).to_owned()).collect(),
                 threads: 1,
                 worker_id: None,
+                evaluation_version: None,
             })
             .send()
             .await

@@ -52,6 +52,7 @@ async fn run_to_completion(app: &TestApp, token: &str, jobs: &[Uuid]) {
             problems: vec!["corner".into(), "zdt1".into()],
             threads: 1,
             worker_id: None,
+            evaluation_version: None,
         })
         .send()
         .await

@@ -473,6 +473,7 @@ async fn unbuildable_problem_fails_the_job(db: &TestDb) {
         state: serde_json::to_string(&opt).unwrap(),
         budget_evaluations: 16,
         estimated_cost: 16,
+        evaluation_version: 1,
     };
     let job = store
         .create_job(team.id, &new_job, &candidates, apex_coordinator::now_ms())

@@ -333,6 +333,7 @@ async fn register_as(app: &TestApp, token: &str, id: uuid::Uuid) -> reqwest::Res
             problems: vec!["zdt1".into()],
             threads: 2,
             worker_id: Some(id),
+            evaluation_version: None,
         })
         .send()
         .await
@@ -369,6 +370,43 @@ async fn identity_and_deregistration(db: &TestDb) {
     assert_eq!(listed.len(), 1, "{listed:?}");
     // Another credential cannot take the id over, nor deregister it.
     expect_problem(register_as(&app, &other, id).await, StatusCode::CONFLICT).await;
+    // A worker of another evaluation version is refused, naming the field;
+    // one that states this coordinator's version is registered.
+    let versioned = |version: u32| apex_proto::WorkerRegistration {
+        name: "versioned".into(),
+        problems: vec!["zdt1".into()],
+        threads: 1,
+        worker_id: None,
+        evaluation_version: Some(version),
+    };
+    let post = |reg: apex_proto::WorkerRegistration| {
+        app.client
+            .post(app.url("/workers"))
+            .bearer_auth(&other)
+            .json(&reg)
+            .send()
+    };
+    let newer = apex_problems::EVALUATION_VERSION + 1;
+    let p = expect_problem(
+        post(versioned(newer)).await.expect("register"),
+        StatusCode::CONFLICT,
+    )
+    .await;
+    assert!(p.detail.contains("evaluation_version"), "{p:?}");
+    assert!(p.detail.contains(&newer.to_string()), "{p:?}");
+    let r = post(versioned(apex_problems::EVALUATION_VERSION))
+        .await
+        .expect("register");
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let reg: apex_proto::WorkerRegistered = r.json().await.expect("registered");
+    let r = app
+        .client
+        .delete(app.url(&format!("/workers/{}", reg.worker_id)))
+        .bearer_auth(&other)
+        .send()
+        .await
+        .expect("deregister");
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
     let r = deregister(&app, &other, id).await;
     assert!(
         r.status() == StatusCode::FORBIDDEN || r.status() == StatusCode::NOT_FOUND,

@@ -39,6 +39,34 @@ async fn reported_results_fill_the_cache_and_answer_later_candidates() {
             None
         );
 
+        // The same problem evaluated by another version of the physics: a
+        // hash of its own, so none of version 1's results answer it.
+        let newer = crate::problem_hash(&problem_spec(), 2);
+        assert_ne!(newer, p);
+        assert_eq!(crate::problem_hash(&problem_spec(), 1), p);
+        for c in candidates(0, 3) {
+            assert_eq!(
+                s.cached_result(r.team, &newer, &json_hash(&c.x))
+                    .await
+                    .unwrap(),
+                None
+            );
+        }
+        let mut upgraded = new_job("upgraded");
+        upgraded.evaluation_version = 2;
+        let job = s
+            .create_job(r.team, &upgraded, &candidates(0, 2), T0 + 2)
+            .await
+            .unwrap();
+        assert_eq!((job.cache_hits, job.evaluations), (0, 0));
+        assert_eq!(job.problem_hash, newer);
+        upgraded.evaluation_version = 0;
+        assert!(matches!(
+            s.create_job(r.team, &upgraded, &candidates(0, 2), T0 + 2)
+                .await,
+            Err(E::InvalidInput(_))
+        ));
+
         // A new job of the same problem (spec keys in another order) with two
         // known vectors and one new one: the known ones are done at once.
         let mut same = new_job("again");

@@ -181,6 +181,7 @@ pub(crate) fn new_job(name: &str) -> NewJob {
         state: r#"{"opaque":"state","rng":"0123"}"#.to_owned(),
         budget_evaluations: 1000,
         estimated_cost: 1000,
+        evaluation_version: 1,
     }
 }
 
