@@ -643,6 +643,14 @@ fn operation(r: &Route) -> Value {
             ),
         );
     }
+    if r.method == "post" && r.path == "/api/v1/workers/{id}/lease" {
+        responses.insert(
+            "409".into(),
+            problem_response(
+                "the worker evaluates with another evaluation version than this coordinator: no new work",
+            ),
+        );
+    }
     if r.method == "post" && r.path == "/api/v1/workers" {
         responses.insert(
             "409".into(),

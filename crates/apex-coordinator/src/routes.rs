@@ -399,14 +399,7 @@ pub async fn register_worker(
     }
     let version = reg.evaluation_version.unwrap_or(1);
     if version != apex_problems::EVALUATION_VERSION {
-        return Err(ApiError::conflict(
-            "evaluation-version-mismatch",
-            format!(
-                "evaluation_version: this worker evaluates with version {version}, this \
-                 coordinator's jobs with version {}: run a worker of the coordinator's release",
-                apex_problems::EVALUATION_VERSION
-            ),
-        ));
+        return Err(version_mismatch(i64::from(version)));
     }
     let problems: Vec<String> = reg
         .problems
@@ -426,6 +419,7 @@ pub async fn register_worker(
                     &reg.name,
                     &problems,
                     reg.threads,
+                    version,
                     &owner,
                     now_ms(),
                 )
@@ -434,7 +428,7 @@ pub async fn register_worker(
         None => {
             state
                 .store
-                .register_worker(&reg.name, &problems, reg.threads, &owner, now_ms())
+                .register_worker(&reg.name, &problems, reg.threads, version, &owner, now_ms())
                 .await?
         }
     };
@@ -444,6 +438,7 @@ pub async fn register_worker(
             WorkerEntry {
                 problems,
                 owner: Some(owner),
+                evaluation_version: i64::from(version),
             },
         );
     }
@@ -477,10 +472,24 @@ pub async fn deregister_worker(
     Ok(StatusCode::NO_CONTENT)
 }
 
-/// The problems of one of the caller's own workers. A worker another
+/// 409 for a worker whose evaluations are of another version than this
+/// coordinator's jobs (`apex_problems::EVALUATION_VERSION`): its results
+/// would mix two versions of the physics in a job, and in the cache.
+fn version_mismatch(worker_version: i64) -> ApiError {
+    ApiError::conflict(
+        "evaluation-version-mismatch",
+        format!(
+            "evaluation_version: this worker evaluates with version {worker_version}, this \
+             coordinator's jobs with version {}: run a worker of the coordinator's release",
+            apex_problems::EVALUATION_VERSION
+        ),
+    )
+}
+
+/// One of the caller's own workers. A worker another
 /// credential registered is 403; an unknown one, or one registered before
 /// workers had owners, is 404 (a worker then registers again).
-async fn own_worker(state: &AppState, caller: &Caller, worker: WorkerId) -> ApiResult<Vec<String>> {
+async fn own_worker(state: &AppState, caller: &Caller, worker: WorkerId) -> ApiResult<WorkerEntry> {
     let cached = state
         .workers
         .lock()
@@ -497,6 +506,7 @@ async fn own_worker(state: &AppState, caller: &Caller, worker: WorkerId) -> ApiR
             let entry = WorkerEntry {
                 problems: found.problems,
                 owner: found.owner,
+                evaluation_version: found.evaluation_version,
             };
             if let Ok(mut m) = state.workers.lock() {
                 m.insert(worker, entry.clone());
@@ -504,8 +514,8 @@ async fn own_worker(state: &AppState, caller: &Caller, worker: WorkerId) -> ApiR
             entry
         }
     };
-    match entry.owner {
-        Some(owner) if owner.credential == caller.credential.key() => Ok(entry.problems),
+    match &entry.owner {
+        Some(owner) if owner.credential == caller.credential.key() => Ok(entry),
         Some(_) => Err(ApiError::forbidden(
             "this worker was registered with another token; register your own",
         )),
@@ -535,7 +545,13 @@ pub async fn lease(
             format!("wait_ms must be at most {MAX_LEASE_WAIT_MS}"),
         ));
     }
-    let problems = own_worker(&state, &caller, worker).await?;
+    let entry = own_worker(&state, &caller, worker).await?;
+    // A worker of another version may still report, release and
+    // deregister what it holds; it gets no new work.
+    if entry.evaluation_version != i64::from(apex_problems::EVALUATION_VERSION) {
+        return Err(version_mismatch(entry.evaluation_version));
+    }
+    let problems = entry.problems;
     // A team's own worker tokens serve only that team's jobs; the admin
     // team's (and `APEX_WORKER_TOKEN`, the fleet-wide one) serve every team.
     let team = (caller.team != state.admin_team).then_some(caller.team);

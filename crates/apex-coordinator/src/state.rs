@@ -26,6 +26,9 @@ pub struct WorkerEntry {
     /// Who registered it; `None` for a worker registered before workers had
     /// owners (it must register again).
     pub owner: Option<WorkerOwner>,
+    /// The version of what its evaluations return (see
+    /// `apex_problems::EVALUATION_VERSION`).
+    pub evaluation_version: i64,
 }
 
 /// Cheap to clone: everything is shared.

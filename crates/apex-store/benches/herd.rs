@@ -44,7 +44,7 @@ async fn run(engine: &str, store: &Store, asks: usize, batch: usize, rounds: usi
     for w in 0..asks {
         workers.push(
             store
-                .register_worker(&format!("herd-{w}"), &problems, 1, &owner, NOW)
+                .register_worker(&format!("herd-{w}"), &problems, 1, 1, &owner, NOW)
                 .await
                 .expect("worker"),
         );

@@ -78,7 +78,7 @@ async fn run(engine: &str, store: &Store, total: u64, workers: usize) {
                 credential: "env:worker".into(),
             };
             let worker = store
-                .register_worker(&format!("bench-{w}"), &problems, 1, &owner, NOW)
+                .register_worker(&format!("bench-{w}"), &problems, 1, 1, &owner, NOW)
                 .await
                 .expect("worker");
             let mut done = 0u64;

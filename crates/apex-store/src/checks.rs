@@ -62,14 +62,20 @@ pub(crate) struct Registration<'a> {
     pub name: &'a str,
     pub problems: &'a [String],
     pub threads: u32,
+    pub evaluation_version: u32,
     pub owner: &'a WorkerOwner,
 }
 
 impl Registration<'_> {
-    /// Checks the credential, then the name and problems; answers the
-    /// problems encoded (a JSON array).
+    /// Checks the credential, then the name, problems and evaluation
+    /// version; answers the problems encoded (a JSON array).
     pub(crate) fn check(&self) -> Result<String> {
         owner(self.owner)?;
+        if self.evaluation_version == 0 {
+            return Err(StoreError::InvalidInput(
+                "evaluation_version must be at least 1".into(),
+            ));
+        }
         worker(self.name, self.problems)
     }
 }

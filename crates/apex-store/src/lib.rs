@@ -713,23 +713,34 @@ impl Store {
         name: &str,
         problems: &[String],
         threads: u32,
+        evaluation_version: u32,
         owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
-        self.register_worker_as(WorkerId::new_random(), name, problems, threads, owner, now)
-            .await
+        self.register_worker_as(
+            WorkerId::new_random(),
+            name,
+            problems,
+            threads,
+            evaluation_version,
+            owner,
+            now,
+        )
+        .await
     }
 
     /// Registers a worker under an id it chose (kept across its restarts):
     /// a new row, or a new session of the caller's own worker of that id
     /// (name, problems, threads, registration time; its counts start
     /// again). [`StoreError::Conflict`] if another credential registered it.
+    #[allow(clippy::too_many_arguments)]
     pub async fn register_worker_as(
         &self,
         worker: WorkerId,
         name: &str,
         problems: &[String],
         threads: u32,
+        evaluation_version: u32,
         owner: &WorkerOwner,
         now: i64,
     ) -> Result<WorkerId> {
@@ -738,6 +749,7 @@ impl Store {
             name,
             problems,
             threads,
+            evaluation_version,
             owner,
         };
         dispatch!(self.register_worker(&registration, now))

@@ -61,6 +61,11 @@ pub(crate) const SQLITE: Embedded = &[
         "coordinator roles",
         include_str!("../../../migrations/sqlite/0007_coordinator_roles.sql"),
     ),
+    (
+        8,
+        "evaluation version",
+        include_str!("../../../migrations/sqlite/0008_evaluation_version.sql"),
+    ),
 ];
 
 pub(crate) const POSTGRES: Embedded = &[
@@ -103,6 +108,11 @@ pub(crate) const POSTGRES: Embedded = &[
         8,
         "coordinator roles",
         include_str!("../../../migrations/postgres/0008_coordinator_roles.sql"),
+    ),
+    (
+        9,
+        "evaluation version",
+        include_str!("../../../migrations/postgres/0009_evaluation_version.sql"),
     ),
 ];
 

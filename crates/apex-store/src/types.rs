@@ -755,6 +755,9 @@ pub struct WorkerInfo {
     pub alive: bool,
     /// Results this worker reported and the store accepted.
     pub evaluations: i64,
+    /// The version of what its evaluations return (1 for a worker
+    /// registered before versions were recorded).
+    pub evaluation_version: i64,
 }
 
 /// The figures for `/metrics`, read in one go.

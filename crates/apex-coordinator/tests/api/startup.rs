@@ -440,3 +440,49 @@ crate::both_engines!(
     a_worker_keeps_its_id_and_deregisters_postgres,
     identity_and_deregistration
 );
+
+/// A worker of another evaluation version than the coordinator's (here: a
+/// coordinator upgraded under a registered worker) gets no new work (409,
+/// naming the field), but still hands in and releases what it holds.
+async fn another_evaluation_version_gets_no_work(db: &TestDb) {
+    let app = spawn_app(test_config(db)).await;
+    let token = app.token("admin", Role::Worker).await;
+    app.submit(ADMIN_TOKEN, &zdt1_job()).await;
+    let id = app.register(&token, "left-behind").await;
+    let grant = app.lease(&token, id, 4, 1000).await.expect("a lease");
+    app.stop().await;
+    let other = apex_problems::EVALUATION_VERSION + 1;
+    db.execute(&format!(
+        "UPDATE workers SET evaluation_version = {other} WHERE id = '{id}'"
+    ))
+    .await;
+    let app = spawn_app(test_config(db)).await;
+    let r = app
+        .client
+        .post(app.url(&format!("/workers/{id}/lease")))
+        .bearer_auth(&token)
+        .json(&apex_proto::LeaseRequest {
+            max_candidates: 4,
+            wait_ms: 0,
+        })
+        .send()
+        .await
+        .expect("lease");
+    let p = expect_problem(r, StatusCode::CONFLICT).await;
+    assert!(p.detail.contains("evaluation_version"), "{p:?}");
+    assert!(p.detail.contains(&format!("version {other}")), "{p:?}");
+    let r = app
+        .report_raw(&token, id, grant.lease_id, evaluate(&grant))
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(
+        deregister(&app, &token, id).await.status(),
+        StatusCode::NO_CONTENT
+    );
+    app.stop().await;
+}
+crate::both_engines!(
+    another_evaluation_version_gets_no_work_sqlite,
+    another_evaluation_version_gets_no_work_postgres,
+    another_evaluation_version_gets_no_work
+);

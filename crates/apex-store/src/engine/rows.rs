@@ -19,7 +19,8 @@ pub(crate) const JOB_COLUMNS: &str = "id, team_id, name, problem, problem_spec, 
 
 /// The columns `worker_of` reads.
 pub(crate) const WORKER_COLUMNS: &str =
-    "id, name, problems, threads, registered_at, last_seen_at, evaluations, team_id, credential";
+    "id, name, problems, threads, registered_at, last_seen_at, evaluations, team_id, credential, \
+     evaluation_version";
 
 type Row<D> = <<D as crate::dialect::Dialect>::DB as sqlx::Database>::Row;
 
@@ -97,6 +98,7 @@ shared_impl! {
             last_seen_at,
             alive: last_seen_at >= now.saturating_sub(window),
             evaluations: row.try_get("evaluations")?,
+            evaluation_version: row.try_get("evaluation_version")?,
         })
     }
 }

@@ -33,16 +33,17 @@ shared_impl! {
 
     pub(crate) async fn register_worker(&self, registration: &checks::Registration<'_>, now: i64) -> Result<WorkerId> {
         let problems = registration.check()?;
-        let checks::Registration { worker, name, threads, owner, .. } = *registration;
+        let checks::Registration { worker, name, threads, evaluation_version, owner, .. } = *registration;
         let mut w = self.begin_one().await?;
         // A known id of the same credential: a new session of that worker
         // (counts start again); of another credential: refused.
         let done = sqlx::query(
             "INSERT INTO workers (id, name, problems, threads, registered_at, last_seen_at, \
-             team_id, credential) VALUES ($1, $2, $3, $4, $5, $5, $6, $7) \
+             team_id, credential, evaluation_version) VALUES ($1, $2, $3, $4, $5, $5, $6, $7, $8) \
              ON CONFLICT (id) DO UPDATE SET name = excluded.name, problems = excluded.problems, \
              threads = excluded.threads, registered_at = excluded.registered_at, \
-             last_seen_at = excluded.last_seen_at, evaluations = 0 \
+             last_seen_at = excluded.last_seen_at, evaluations = 0, \
+             evaluation_version = excluded.evaluation_version \
              WHERE workers.team_id IS NOT DISTINCT FROM excluded.team_id \
              AND workers.credential IS NOT DISTINCT FROM excluded.credential",
         )
@@ -53,6 +54,7 @@ shared_impl! {
         .bind(now)
         .bind(id::<D>(owner.team))
         .bind(&owner.credential)
+        .bind(i64::from(evaluation_version))
         .execute(&mut *w)
         .await
         .map_err(|e| map_constraint(e, worker_taken, || StoreError::NotFound { what: "team" }))?;

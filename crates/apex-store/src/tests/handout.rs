@@ -31,7 +31,7 @@ async fn a_started_job_is_leased_to_the_waiting_workers_that_fit_it() {
         let mut workers = Vec::new();
         for i in 0..5 {
             workers.push(
-                s.register_worker(&format!("w{i}"), &problems(), 1, &owner(team), T0)
+                s.register_worker(&format!("w{i}"), &problems(), 1, 1, &owner(team), T0)
                     .await
                     .unwrap(),
             );
@@ -133,11 +133,11 @@ async fn an_advance_hands_out_the_next_generation_and_expired_handouts_go_back()
         let s = &db.store;
         let r = evaluated_job(s, 2).await;
         let slow = s
-            .register_worker("slow", &problems(), 1, &owner(r.team), T0)
+            .register_worker("slow", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let fast = s
-            .register_worker("fast", &problems(), 1, &owner(r.team), T0)
+            .register_worker("fast", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let asks = [
@@ -236,7 +236,7 @@ async fn a_handout_that_cannot_be_a_lease_leaves_the_generation_pending() {
         let s = &db.store;
         let team = s.create_team("alpha", T0).await.unwrap().id;
         let w = s
-            .register_worker("w", &problems(), 1, &owner(team), T0)
+            .register_worker("w", &problems(), 1, 1, &owner(team), T0)
             .await
             .unwrap();
         let asks = [ask(w, None, 3, &["dlc"]), ask(w, None, 0, &["dlc"])];

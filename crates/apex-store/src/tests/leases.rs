@@ -32,7 +32,7 @@ async fn lease_then_report_completes_the_generation() {
 
         // A worker for another problem gets nothing.
         let other = s
-            .register_worker("w2", &["other".to_owned()], 1, &owner(r.team), T0)
+            .register_worker("w2", &["other".to_owned()], 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         assert_eq!(
@@ -108,7 +108,7 @@ async fn concurrent_leases_never_share_a_candidate() {
                 second.clone()
             };
             let worker = store
-                .register_worker(&format!("w{t}"), &problems(), 1, &owner(r.team), T0)
+                .register_worker(&format!("w{t}"), &problems(), 1, 1, &owner(r.team), T0)
                 .await
                 .unwrap();
             tasks.push(tokio::spawn(async move {
@@ -162,7 +162,7 @@ async fn expired_leases_go_back_and_late_reports_change_nothing() {
         let r = running_job(s, 3).await;
         let slow = r.worker;
         let fast = s
-            .register_worker("fast", &problems(), 4, &owner(r.team), T0)
+            .register_worker("fast", &problems(), 4, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let lease = s
@@ -313,7 +313,7 @@ async fn reports_for_leases_not_held_are_refused_whole() {
         let s = &db.store;
         let r = running_job(s, 4).await;
         let thief = s
-            .register_worker("thief", &problems(), 1, &owner(r.team), T0)
+            .register_worker("thief", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let lease = s
@@ -577,11 +577,11 @@ async fn many_asks_are_served_in_order_in_one_call() {
         let s = &db.store;
         let r = running_job(s, 7).await;
         let other = s
-            .register_worker("w2", &problems(), 1, &owner(r.team), T0)
+            .register_worker("w2", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let third = s
-            .register_worker("w3", &problems(), 1, &owner(r.team), T0)
+            .register_worker("w3", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let asks: Vec<LeaseAsk> = [
@@ -640,7 +640,7 @@ async fn many_reports_commit_together_and_refusals_change_nothing() {
         let s = &db.store;
         let r = running_job(s, 4).await;
         let other = s
-            .register_worker("w2", &problems(), 1, &owner(r.team), T0)
+            .register_worker("w2", &problems(), 1, 1, &owner(r.team), T0)
             .await
             .unwrap();
         let a = s

@@ -139,13 +139,14 @@ async fn workers_register_heartbeat_and_go_lost() {
                 "rack-1",
                 &["dlc".into(), "zdt1".into()],
                 16,
+                1,
                 &owner(team),
                 T0,
             )
             .await
             .unwrap();
         let b = s
-            .register_worker("rack-2", &problems(), 8, &owner(team), T0)
+            .register_worker("rack-2", &problems(), 8, 1, &owner(team), T0)
             .await
             .unwrap();
         s.heartbeat(a, T0 + 50_000).await.unwrap();
@@ -155,7 +156,7 @@ async fn workers_register_heartbeat_and_go_lost() {
             Err(E::NotFound { what: "worker" })
         ));
         assert!(matches!(
-            s.register_worker("", &problems(), 1, &owner(team), T0)
+            s.register_worker("", &problems(), 1, 1, &owner(team), T0)
                 .await,
             Err(E::InvalidInput(_))
         ));

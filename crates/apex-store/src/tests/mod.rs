@@ -230,7 +230,7 @@ pub(crate) struct Running {
 pub(crate) async fn running_job(store: &Store, n: u64) -> Running {
     let team = store.create_team("alpha", T0).await.unwrap().id;
     let worker = store
-        .register_worker("w1", &problems(), 2, &owner(team), T0)
+        .register_worker("w1", &problems(), 2, 1, &owner(team), T0)
         .await
         .unwrap();
     let job = store

@@ -44,7 +44,7 @@ async fn one_teams_workers_cannot_answer_another_teams_candidates_from_the_cache
         let fleet = s.create_team("admin", T0).await.unwrap().id;
         s.set_fleet_team(fleet).await.unwrap();
         let a_worker = s
-            .register_worker("a-w", &problems(), 1, &owner(a), T0)
+            .register_worker("a-w", &problems(), 1, 1, &owner(a), T0)
             .await
             .unwrap();
         // Team A's worker answers A's job with poison.
@@ -76,7 +76,7 @@ async fn one_teams_workers_cannot_answer_another_teams_candidates_from_the_cache
 
         // Results of the fleet's workers serve every team.
         let fleet_worker = s
-            .register_worker("fleet-w", &problems(), 1, &owner(fleet), T0)
+            .register_worker("fleet-w", &problems(), 1, 1, &owner(fleet), T0)
             .await
             .unwrap();
         s.apply_action(b, theirs.id, JobAction::Start, T0 + 4)
@@ -259,7 +259,7 @@ async fn a_worker_keeps_the_owner_that_registered_it() {
             credential: "token:abc".into(),
         };
         let w = s
-            .register_worker("w", &problems(), 2, &me, T0)
+            .register_worker("w", &problems(), 2, 1, &me, T0)
             .await
             .unwrap();
         let info = s.worker(w, T0, 1000).await.unwrap().unwrap();
@@ -272,7 +272,7 @@ async fn a_worker_keeps_the_owner_that_registered_it() {
             credential: "token:x".into(),
         };
         assert!(matches!(
-            s.register_worker("w", &problems(), 1, &nobody, T0).await,
+            s.register_worker("w", &problems(), 1, 1, &nobody, T0).await,
             Err(E::NotFound { what: "team" })
         ));
     })
@@ -297,7 +297,7 @@ async fn leases_are_shared_between_teams_by_weight_and_between_a_teams_jobs() {
         let b_small = started(s, b, "b-small", 1000, 40).await;
         let fleet = s.create_team("admin", T0).await.unwrap().id;
         let w = s
-            .register_worker("w", &problems(), 1, &owner(fleet), T0)
+            .register_worker("w", &problems(), 1, 1, &owner(fleet), T0)
             .await
             .unwrap();
         // Equal weights: four jobs, a quarter each, though the big jobs are older.
@@ -351,7 +351,7 @@ async fn a_teams_weight_is_its_share_of_the_candidates_in_flight() {
         let a_job = started(s, a, "a", 0, 400).await;
         let b_job = started(s, b, "b", 0, 400).await;
         let w = s
-            .register_worker("w", &problems(), 1, &owner(a), T0)
+            .register_worker("w", &problems(), 1, 1, &owner(a), T0)
             .await
             .unwrap();
         let first = s

@@ -95,11 +95,26 @@ async fn check_upgraded(store: &Store) {
         }
     );
     let old = WorkerId(uuid::Uuid::parse_str(WORKER).unwrap());
-    assert_eq!(store.worker(old, T0, 1).await.unwrap().unwrap().owner, None);
+    let old_row = store.worker(old, T0, 1).await.unwrap().unwrap();
+    assert_eq!(old_row.owner, None);
+    // Registered before versions were recorded: version 1's.
+    assert_eq!(old_row.evaluation_version, 1);
     let worker = store
-        .register_worker("after-upgrade", &["dlc".to_owned()], 1, &owner(team), T0)
+        .register_worker("after-upgrade", &["dlc".to_owned()], 1, 1, &owner(team), T0)
         .await
         .unwrap();
+    let newer = store
+        .register_worker("newer", &["dlc".to_owned()], 1, 3, &owner(team), T0)
+        .await
+        .unwrap();
+    let newer = store.worker(newer, T0, 1).await.unwrap().unwrap();
+    assert_eq!(newer.evaluation_version, 3);
+    assert!(matches!(
+        store
+            .register_worker("none", &["dlc".to_owned()], 1, 0, &owner(team), T0)
+            .await,
+        Err(StoreError::InvalidInput(_))
+    ));
     let lease = store
         .lease_batch(worker, 10, 60_000, &["dlc".to_owned()], T0)
         .await
