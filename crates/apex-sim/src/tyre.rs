@@ -776,11 +776,13 @@ impl TyreModel for MagicFormula52 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::VehicleParams;
 
+    /// The shipped car's tyre, read from its `[tyre]` table alone (the
+    /// vehicle file's reader is in `params`, which imports this module).
     fn shipped() -> MagicFormula52 {
-        let p = VehicleParams::from_toml("shipped", crate::defaults::VEHICLE_TOML).unwrap();
-        let TyreParams::MagicFormula52(mf) = p.tyre;
+        let file: toml::Table = toml::from_str(crate::defaults::VEHICLE_TOML).unwrap();
+        let tyre: TyreParams = file["tyre"].clone().try_into().unwrap();
+        let TyreParams::MagicFormula52(mf) = tyre;
         mf
     }
 
