@@ -872,6 +872,7 @@ pub async fn list_workers(
                         evaluations_per_s(w.evaluations, w.registered_at, w.last_seen_at)
                     },
                     last_seen_ms: w.last_seen_at,
+                    evaluation_version: u32::try_from(w.evaluation_version).unwrap_or(0),
                 })
             })
             .collect(),

@@ -581,6 +581,17 @@ pub struct WorkerView {
     #[schema(required)]
     pub evaluations_per_s: f64,
     pub last_seen_ms: i64,
+    /// The version of what its evaluations return (see
+    /// `WorkerRegistration::evaluation_version`): one of another version
+    /// than the coordinator's gets no new work. Absent (an older
+    /// coordinator): 1.
+    #[serde(default = "first_evaluation_version")]
+    #[schema(required, minimum = 1)]
+    pub evaluation_version: u32,
+}
+
+fn first_evaluation_version() -> u32 {
+    1
 }
 
 /// One row of `GET /jobs/{id}/solutions/{candidate}/variables`: a decision

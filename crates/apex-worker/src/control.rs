@@ -356,6 +356,15 @@ impl Worker {
                 }
             },
             Err(CallError::Refused { status: 404, .. }) => Ok(LeaseOutcome::Unknown),
+            // The one 409 of a lease: this worker's evaluations are of another
+            // version than the coordinator's jobs; asking again will not help.
+            Err(CallError::Refused {
+                status: 409,
+                detail,
+            }) => Err(WorkerError::EvaluationVersion {
+                url: self.coord.url().to_string(),
+                detail,
+            }),
             Err(CallError::Refused { status, detail }) if is_auth(status) => {
                 Err(self.unauthorized(status, detail))
             }

@@ -51,6 +51,9 @@ pub struct FakeState {
     pub refuse_reports: u32,
     /// Answer 503 to this many next reports.
     pub fail_reports: u32,
+    /// Answer every lease with 409, as a coordinator of another evaluation
+    /// version does.
+    pub other_evaluation_version: bool,
     pub heartbeats: Vec<(Uuid, Heartbeat)>,
     pub releases: Vec<Uuid>,
     /// Stop the server right after the next grant (the answer still goes out).
@@ -79,6 +82,7 @@ impl FakeState {
             report_attempts: Vec::new(),
             refuse_reports: 0,
             fail_reports: 0,
+            other_evaluation_version: false,
             heartbeats: Vec::new(),
             releases: Vec::new(),
             stop_after_grant: false,
@@ -275,6 +279,13 @@ async fn lease(
             let mut s = shared.lock();
             if !known_worker(&s, id) {
                 return problem(StatusCode::NOT_FOUND, "Not Found", "unknown worker");
+            }
+            if s.other_evaluation_version {
+                return problem(
+                    StatusCode::CONFLICT,
+                    "Evaluation version mismatch",
+                    "evaluation_version: this worker evaluates with version 1, this coordinator's jobs with version 2",
+                );
             }
             if !s.pending.is_empty() {
                 let n = (body.max_candidates as usize).min(s.pending.len());

@@ -234,6 +234,11 @@ pub enum WorkerError {
         status: u16,
         detail: String,
     },
+    #[error(
+        "the coordinator at {url} gives this worker no work: it evaluates with another \
+         evaluation version ({detail}); run a worker of the coordinator's release"
+    )]
+    EvaluationVersion { url: String, detail: String },
     #[error("the coordinator at {url} refused the registration (HTTP {status}): {detail}")]
     Registration {
         url: String,

@@ -373,6 +373,34 @@ async fn a_wrong_token_is_a_clear_error() {
     assert!(err.to_string().contains("401"), "{err}");
 }
 
+/// A coordinator whose jobs are of another evaluation version (409 to every
+/// lease): the worker stops with an error that says so, instead of asking
+/// again for ever.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn another_evaluation_version_is_a_clear_error() {
+    let mut state = FakeState::new(TOKEN);
+    state.other_evaluation_version = true;
+    let fake = FakeCoordinator::start(state).await.unwrap();
+    let err = tokio::time::timeout(
+        Duration::from_secs(10),
+        apex_worker::run(config(vec![fake.url()]), std::future::pending()),
+    )
+    .await
+    .expect("the worker stops")
+    .unwrap_err();
+    assert!(
+        matches!(err, apex_worker::WorkerError::EvaluationVersion { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("evaluation version"), "{err}");
+    let registered = &fake.lock().workers;
+    assert_eq!(registered.len(), 1);
+    assert_eq!(
+        registered[0].1.evaluation_version,
+        Some(apex_problems::EVALUATION_VERSION)
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lease_granted_while_shutting_down_is_handed_back_unevaluated() {
     let fake = FakeCoordinator::start(FakeState::new(TOKEN)).await.unwrap();

@@ -471,6 +471,10 @@ async fn another_evaluation_version_gets_no_work(db: &TestDb) {
     let p = expect_problem(r, StatusCode::CONFLICT).await;
     assert!(p.detail.contains("evaluation_version"), "{p:?}");
     assert!(p.detail.contains(&format!("version {other}")), "{p:?}");
+    // The list shows an operator which workers were left behind.
+    let listed: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
+    let row = listed.iter().find(|w| w.id == id).expect("listed");
+    assert_eq!(row.evaluation_version, other, "{row:?}");
     let r = app
         .report_raw(&token, id, grant.lease_id, evaluate(&grant))
         .await;
