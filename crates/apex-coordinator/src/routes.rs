@@ -398,6 +398,12 @@ pub async fn register_worker(
         ));
     }
     let version = reg.evaluation_version.unwrap_or(1);
+    if version == 0 {
+        return Err(ApiError::invalid(
+            "invalid-worker",
+            "evaluation_version must be at least 1",
+        ));
+    }
     if version != apex_problems::EVALUATION_VERSION {
         return Err(version_mismatch(i64::from(version)));
     }

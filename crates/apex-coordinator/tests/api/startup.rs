@@ -386,6 +386,12 @@ async fn identity_and_deregistration(db: &TestDb) {
             .json(&reg)
             .send()
     };
+    let p = expect_problem(
+        post(versioned(0)).await.expect("register"),
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(p.detail.contains("evaluation_version"), "{p:?}");
     let newer = apex_problems::EVALUATION_VERSION + 1;
     let p = expect_problem(
         post(versioned(newer)).await.expect("register"),
