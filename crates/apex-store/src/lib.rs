@@ -42,7 +42,7 @@
 //!
 //! // A worker:
 //! let owner = WorkerOwner { team, credential: format!("token:{}", token.id) };
-//! let worker = store.register_worker("rack-1", &["dlc".into()], 16, &owner, now).await?;
+//! let worker = store.register_worker("rack-1", &["dlc".into()], 16, 1, &owner, now).await?;
 //! if let Some(lease) = store.lease_batch(worker, 100, 30_000, &["dlc".into()], now).await? {
 //!     let results: Vec<ReportItem> = lease.items.iter().map(|c| ReportItem {
 //!         job_id: c.job_id,
