@@ -580,10 +580,9 @@ impl MagicFormula52 {
     /// [`Self::wheels_at_once`] compiled for AVX2 and its three-operand
     /// (VEX) instructions, without FMA (which would round differently).
     /// `wide` chose its two-lane instructions when it was compiled, so an
-    /// `f64x4` is still two registers here; what the encoding buys is fewer
-    /// register copies in one pass over all four wheels, which two passes of
-    /// two lanes needed on the baseline instruction set to keep its values in
-    /// registers (`docs/lap.md`, "Speed").
+    /// `f64x4` is still two registers here; one pass over the four wheels is
+    /// nonetheless faster in this encoding than two passes of two, while on
+    /// the baseline instruction set it was slower (`docs/lap.md`, "Speed").
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn wheels_avx2(&self, c: &Coefficients<f64x4>, inputs: &WheelInputs) -> WheelForces {
