@@ -405,7 +405,7 @@ pub async fn register_worker(
         ));
     }
     if version != apex_problems::EVALUATION_VERSION {
-        return Err(version_mismatch(i64::from(version)));
+        return Err(version_mismatch(version));
     }
     let problems: Vec<String> = reg
         .problems
@@ -444,7 +444,7 @@ pub async fn register_worker(
             WorkerEntry {
                 problems,
                 owner: Some(owner),
-                evaluation_version: i64::from(version),
+                evaluation_version: version,
             },
         );
     }
@@ -481,7 +481,7 @@ pub async fn deregister_worker(
 /// 409 for a worker whose evaluations are of another version than this
 /// coordinator's jobs (`apex_problems::EVALUATION_VERSION`): its results
 /// would mix two versions of the physics in a job, and in the cache.
-fn version_mismatch(worker_version: i64) -> ApiError {
+fn version_mismatch(worker_version: u32) -> ApiError {
     ApiError::conflict(
         "evaluation-version-mismatch",
         format!(
@@ -554,7 +554,7 @@ pub async fn lease(
     let entry = own_worker(&state, &caller, worker).await?;
     // A worker of another version may still report, release and
     // deregister what it holds; it gets no new work.
-    if entry.evaluation_version != i64::from(apex_problems::EVALUATION_VERSION) {
+    if entry.evaluation_version != apex_problems::EVALUATION_VERSION {
         return Err(version_mismatch(entry.evaluation_version));
     }
     let problems = entry.problems;
@@ -878,7 +878,7 @@ pub async fn list_workers(
                         evaluations_per_s(w.evaluations, w.registered_at, w.last_seen_at)
                     },
                     last_seen_ms: w.last_seen_at,
-                    evaluation_version: u32::try_from(w.evaluation_version).unwrap_or(0),
+                    evaluation_version: w.evaluation_version,
                 })
             })
             .collect(),

@@ -28,7 +28,7 @@ pub struct WorkerEntry {
     pub owner: Option<WorkerOwner>,
     /// The version of what its evaluations return (see
     /// `apex_problems::EVALUATION_VERSION`).
-    pub evaluation_version: i64,
+    pub evaluation_version: u32,
 }
 
 /// Cheap to clone: everything is shared.

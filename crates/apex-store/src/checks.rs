@@ -71,13 +71,19 @@ impl Registration<'_> {
     /// version; answers the problems encoded (a JSON array).
     pub(crate) fn check(&self) -> Result<String> {
         owner(self.owner)?;
-        if self.evaluation_version == 0 {
-            return Err(StoreError::InvalidInput(
-                "evaluation_version must be at least 1".into(),
-            ));
-        }
+        evaluation_version(self.evaluation_version)?;
         worker(self.name, self.problems)
     }
+}
+
+/// An evaluation version (of a job or a worker) starts at 1.
+fn evaluation_version(version: u32) -> Result<()> {
+    if version == 0 {
+        return Err(StoreError::InvalidInput(
+            "evaluation_version must be at least 1".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// Largest fair-share weight.
@@ -210,11 +216,7 @@ pub(crate) struct EncodedJob {
 pub(crate) fn job(job: &NewJob) -> Result<EncodedJob> {
     name("job name", &job.name)?;
     name("problem name", &job.problem)?;
-    if job.evaluation_version == 0 {
-        return Err(StoreError::InvalidInput(
-            "evaluation_version must be at least 1".into(),
-        ));
-    }
+    evaluation_version(job.evaluation_version)?;
     let budget_evaluations = i64::try_from(job.budget_evaluations)
         .map_err(|_| StoreError::InvalidInput("budget_evaluations exceeds i64::MAX".into()))?;
     Ok(EncodedJob {

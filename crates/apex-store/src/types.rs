@@ -757,7 +757,7 @@ pub struct WorkerInfo {
     pub evaluations: i64,
     /// The version of what its evaluations return (1 for a worker
     /// registered before versions were recorded).
-    pub evaluation_version: i64,
+    pub evaluation_version: u32,
 }
 
 /// The figures for `/metrics`, read in one go.

@@ -349,6 +349,23 @@ async fn deregister(app: &TestApp, token: &str, id: uuid::Uuid) -> reqwest::Resp
         .expect("deregister")
 }
 
+/// Reports `grant`'s results (200), then deregisters the worker (204).
+async fn report_and_deregister(
+    app: &TestApp,
+    token: &str,
+    id: uuid::Uuid,
+    grant: &apex_proto::LeaseGrant,
+) {
+    let r = app
+        .report_raw(token, id, grant.lease_id, evaluate(grant))
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(
+        deregister(app, token, id).await.status(),
+        StatusCode::NO_CONTENT
+    );
+}
+
 async fn identity_and_deregistration(db: &TestDb) {
     let app = spawn_app(test_config(db)).await;
     let token = app.token("admin", Role::Worker).await;
@@ -423,14 +440,7 @@ async fn identity_and_deregistration(db: &TestDb) {
     app.submit(ADMIN_TOKEN, &zdt1_job()).await;
     let grant = app.lease(&token, id, 4, 1000).await.expect("a lease");
     expect_problem(deregister(&app, &token, id).await, StatusCode::CONFLICT).await;
-    let r = app
-        .report_raw(&token, id, grant.lease_id, evaluate(&grant))
-        .await;
-    assert_eq!(r.status(), StatusCode::OK);
-    assert_eq!(
-        deregister(&app, &token, id).await.status(),
-        StatusCode::NO_CONTENT
-    );
+    report_and_deregister(&app, &token, id, &grant).await;
     let listed: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
     assert!(listed.is_empty(), "{listed:?}");
     // Unknown now; registering under the id again starts it afresh.
@@ -481,14 +491,7 @@ async fn another_evaluation_version_gets_no_work(db: &TestDb) {
     let listed: Vec<apex_proto::WorkerView> = app.get_json(ADMIN_TOKEN, "/workers").await;
     let row = listed.iter().find(|w| w.id == id).expect("listed");
     assert_eq!(row.evaluation_version, other, "{row:?}");
-    let r = app
-        .report_raw(&token, id, grant.lease_id, evaluate(&grant))
-        .await;
-    assert_eq!(r.status(), StatusCode::OK);
-    assert_eq!(
-        deregister(&app, &token, id).await.status(),
-        StatusCode::NO_CONTENT
-    );
+    report_and_deregister(&app, &token, id, &grant).await;
     app.stop().await;
 }
 crate::both_engines!(

@@ -342,18 +342,10 @@ shared_impl! {
             });
         }
         // What each accepted lease still holds; the emptied ones are completed.
-        let reported = || vec![Column::Ids(writes.leases.iter().map(|l| l.0).collect())];
-        let left: Vec<(D::Id, i64)> = match D::LEASES_LEFT_COMPLETING {
-            // One round trip for both (PostgreSQL).
-            Some(sql) => {
-                let args = Args::<D>::new().batch(reported())?;
-                sqlx::query_as_with(sql, args.0).fetch_all(&mut *tx).await?
-            }
-            None => {
-                let args = Args::<D>::new().batch(reported())?;
-                sqlx::query_as_with(D::LEASES_LEFT, args.0).fetch_all(&mut *tx).await?
-            }
-        };
+        // (PostgreSQL completes them in the same statement.)
+        let args = Args::<D>::new().batch(vec![Column::Ids(writes.leases.iter().map(|l| l.0).collect())])?;
+        let sql = D::LEASES_LEFT_COMPLETING.unwrap_or(D::LEASES_LEFT);
+        let left: Vec<(D::Id, i64)> = sqlx::query_as_with(sql, args.0).fetch_all(&mut *tx).await?;
         let mut remaining: HashMap<LeaseId, i64> = HashMap::with_capacity(left.len());
         for (lease, n) in left {
             remaining.insert(typed::<D, _>("candidates.lease_id", lease)?, n);

@@ -98,7 +98,12 @@ shared_impl! {
             last_seen_at,
             alive: last_seen_at >= now.saturating_sub(window),
             evaluations: row.try_get("evaluations")?,
-            evaluation_version: row.try_get("evaluation_version")?,
+            evaluation_version: {
+                let stored: i64 = row.try_get("evaluation_version")?;
+                u32::try_from(stored).map_err(|_| {
+                    StoreError::Corrupt(format!("workers.evaluation_version {stored}"))
+                })?
+            },
         })
     }
 }
