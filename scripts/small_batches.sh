@@ -13,7 +13,8 @@
 # and dropped afterwards. APEX_BIN=PATH runs another apex binary; RUNS=N
 # repeats the pair N times (SQLite, PostgreSQL, SQLite, …), each on fresh
 # databases. RUST_LOG reaches the coordinator and the worker; KEEP_LOGS=DIR
-# keeps their logs and the fronts there. The fronts are compared as JSON
+# keeps their logs, the coordinator's /metrics at the job's end and the
+# fronts there. The fronts are compared as JSON
 # text but for their job ids (exact: numbers are printed shortest-exact).
 #
 # Target (issue 18): PostgreSQL no slower than 1.5x SQLite.
@@ -76,6 +77,8 @@ run_on() {
   status=$("$apex" job show "$id" --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])')
   [ "$status" = completed ] || { echo "$label: job $id $status" >&2; exit 1; }
   "$apex" job front "$id" --json > "$work/$label.front.json"
+  # The coordinator's counters (lease and report latencies summed) for KEEP_LOGS.
+  curl -s "$APEX_URL/metrics" > "$work/$label.metrics.log" || true
   kill "$worker" "$serve"
   wait "$worker" 2>/dev/null || true
   wait "$serve" 2>/dev/null || true

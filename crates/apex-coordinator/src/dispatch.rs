@@ -7,10 +7,16 @@
 //! dispatcher, which takes every ask waiting at that moment and serves them
 //! with one [`Store::lease_many`] call: one transaction, a few statements,
 //! one commit. While one call runs, the next asks queue up and go together
-//! in the following one, so the batch grows with the load by itself.
+//! in the following one, so the batch grows with the load by itself. On
+//! PostgreSQL a second call may run beside the first
+//! ([`Store::lease_calls_at_once`]): there one lease transaction is several
+//! round trips to the server, and a worker with two lease requests in flight
+//! would otherwise wait for one call after the other.
+
+use std::sync::Arc;
 
 use apex_store::{Lease, LeaseAsk, ReportAsk, ReportOutcome, Store, StoreError};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::{mpsc, oneshot, Semaphore};
 
 /// Most asks served by one store call.
 const MAX_ASKS_PER_CALL: usize = 4096;
@@ -47,7 +53,14 @@ fn stopped() -> StoreError {
 }
 
 async fn run(store: Store, lease_ms: i64, mut rx: mpsc::UnboundedReceiver<(LeaseAsk, Reply)>) {
+    // Calls in progress at most: one on SQLite, a few on PostgreSQL
+    // (`Store::lease_calls_at_once`). The next call takes its asks only once
+    // it may start, so asks that come while every call runs go together.
+    let calls = Arc::new(Semaphore::new(store.lease_calls_at_once().max(1)));
     while let Some(first) = rx.recv().await {
+        let Ok(call) = calls.clone().acquire_owned().await else {
+            return;
+        };
         let mut batch = vec![first];
         while batch.len() < MAX_ASKS_PER_CALL {
             match rx.try_recv() {
@@ -55,35 +68,44 @@ async fn run(store: Store, lease_ms: i64, mut rx: mpsc::UnboundedReceiver<(Lease
                 Err(_) => break,
             }
         }
-        // Asks whose request has gone away (client disconnected) are dropped
-        // before they take candidates nobody would evaluate.
-        batch.retain(|(_, reply)| !reply.is_closed());
-        if batch.is_empty() {
-            continue;
-        }
-        let (asks, replies): (Vec<LeaseAsk>, Vec<Reply>) = batch.into_iter().unzip();
-        match store.lease_many(&asks, lease_ms, crate::now_ms()).await {
-            Ok(answers) => {
-                for (reply, answer) in replies.into_iter().zip(answers) {
-                    let _ = reply.send(answer);
-                }
+        let store = store.clone();
+        tokio::spawn(async move {
+            serve(&store, lease_ms, batch).await;
+            drop(call);
+        });
+    }
+}
+
+/// Serves one batch of asks with one store call.
+async fn serve(store: &Store, lease_ms: i64, mut batch: Vec<(LeaseAsk, Reply)>) {
+    // Asks whose request has gone away (client disconnected) are dropped
+    // before they take candidates nobody would evaluate.
+    batch.retain(|(_, reply)| !reply.is_closed());
+    if batch.is_empty() {
+        return;
+    }
+    let (asks, replies): (Vec<LeaseAsk>, Vec<Reply>) = batch.into_iter().unzip();
+    match store.lease_many(&asks, lease_ms, crate::now_ms()).await {
+        Ok(answers) => {
+            for (reply, answer) in replies.into_iter().zip(answers) {
+                let _ = reply.send(answer);
             }
-            // The call as a whole failed (database unavailable, a bad ask):
-            // serve each alone, so that each gets its own answer.
-            Err(_) => {
-                for (ask, reply) in asks.into_iter().zip(replies) {
-                    let answer = store
-                        .lease_batch_for(
-                            ask.worker,
-                            ask.team,
-                            ask.max_n,
-                            lease_ms,
-                            &ask.problems,
-                            crate::now_ms(),
-                        )
-                        .await;
-                    let _ = reply.send(answer);
-                }
+        }
+        // The call as a whole failed (database unavailable, a bad ask):
+        // serve each alone, so that each gets its own answer.
+        Err(_) => {
+            for (ask, reply) in asks.into_iter().zip(replies) {
+                let answer = store
+                    .lease_batch_for(
+                        ask.worker,
+                        ask.team,
+                        ask.max_n,
+                        lease_ms,
+                        &ask.problems,
+                        crate::now_ms(),
+                    )
+                    .await;
+                let _ = reply.send(answer);
             }
         }
     }

@@ -186,6 +186,10 @@ pub(crate) trait Dialect: Send + Sync + Sized + 'static {
     /// knowing the `LIMIT` or the arrays, walks whole tables.
     const PREPARE_PARAMETER_SENSITIVE: bool;
 
+    /// How many lease transactions are worth running at once
+    /// ([`crate::Store::lease_calls_at_once`]).
+    const LEASE_CALLS_AT_ONCE: usize;
+
     /// Appended to a `SELECT` that reads a row the transaction then writes:
     /// a row lock on PostgreSQL; nothing on SQLite, whose write transaction
     /// holds the database's one write lock from its start.

@@ -326,6 +326,17 @@ impl Store {
         }
     }
 
+    /// How many [`Store::lease_many`] calls are worth running at once: one
+    /// on SQLite, whose single writer would take them one after another;
+    /// more on PostgreSQL, where concurrent lease transactions skip each
+    /// other's rows and their round trips to the server overlap.
+    pub fn lease_calls_at_once(&self) -> usize {
+        match self.backend {
+            Backend::Sqlite(_) => <sqlite::SqliteDialect as dialect::Dialect>::LEASE_CALLS_AT_ONCE,
+            Backend::Postgres(_) => <postgres::PgDialect as dialect::Dialect>::LEASE_CALLS_AT_ONCE,
+        }
+    }
+
     /// Closes the pools, waiting for connections in use to be returned.
     pub async fn close(&self) {
         dispatch!(self.close())

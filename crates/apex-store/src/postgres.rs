@@ -30,6 +30,11 @@ impl Dialect for PgDialect {
     /// a generic plan that, not knowing the `LIMIT` or the arrays, hash-joins
     /// the whole candidates table (100 ms instead of 2 ms at 10⁵ rows).
     const PREPARE_PARAMETER_SENSITIVE: bool = false;
+    /// Two lease transactions pick disjoint rows (`SKIP LOCKED`), as two
+    /// coordinators' do, so one's round trips overlap the other's. Two, not
+    /// more: while both run the next asks queue and go together in one call,
+    /// and every call holds a pooled connection (a judgement).
+    const LEASE_CALLS_AT_ONCE: usize = 2;
     /// Rows read and then written are locked; writers of other rows go on.
     const FOR_UPDATE: &'static str = " FOR UPDATE";
 

@@ -49,6 +49,8 @@ impl Dialect for SqliteDialect {
     // the write lock instead of failing to upgrade a read.
     const AUTOCOMMIT_ONE_STATEMENT: bool = false;
     const PREPARE_PARAMETER_SENSITIVE: bool = true;
+    // One writer: a second lease transaction would only queue for it.
+    const LEASE_CALLS_AT_ONCE: usize = 1;
     // The write transaction holds the database's one write lock already.
     const FOR_UPDATE: &'static str = "";
 

@@ -6,7 +6,12 @@
 //! - the next lease is asked for while the leases in hand are evaluated,
 //!   once fewer than half a lease's worth of their candidates are still
 //!   waiting for a thread (so a worker holds at most about one lease more
-//!   than it is running, and a generation's tail is not hoarded);
+//!   than it is running, two when its leases are cheaper than a round trip,
+//!   and a generation's tail is not hoarded);
+//! - when a lease's work takes the threads less time than a lease takes to
+//!   arrive (cheap problems, small batches), a second request goes out
+//!   beside the first ([`crate::lease_requests_wanted`]), so the worker is
+//!   not paced by one lease round trip after another;
 //! - a finished lease is reported by a task of its own while the threads go
 //!   on with the next candidates;
 //! - the candidates of all leases in hand share one queue, so a thread that
@@ -39,7 +44,8 @@ use crate::http::{Answer, CallError, Coordinators};
 use crate::report::{self, ReportDone, ReportJob, ReportPolicy, Reported};
 use crate::{is_auth, lease_size, WorkerConfig, WorkerError, WorkerStats, STOP_LEASE_PATIENCE};
 
-type LeaseCall = Pin<Box<dyn Future<Output = Result<Answer, CallError>> + Send>>;
+/// A lease request in flight; it answers with its round trip's duration.
+type LeaseCall = Pin<Box<dyn Future<Output = (Duration, Result<Answer, CallError>)> + Send>>;
 
 pub(crate) struct Worker {
     pub(crate) cfg: WorkerConfig,
@@ -51,6 +57,8 @@ pub(crate) struct Worker {
     pub(crate) stats: WorkerStats,
     /// Measured evaluation time per candidate and thread [s] (a running mean).
     pub(crate) seconds_per_candidate: Option<f64>,
+    /// How long a granted lease request took [s] ([`crate::next_lease_round_trip`]).
+    pub(crate) lease_round_trip_s: Option<f64>,
     pub(crate) stop: watch::Receiver<bool>,
     pub(crate) backoff: Backoff,
 }
@@ -74,7 +82,9 @@ struct Flow {
     batches: Batches,
     finished_tx: mpsc::UnboundedSender<Finished>,
     finished_rx: mpsc::UnboundedReceiver<Finished>,
-    lease_call: Option<LeaseCall>,
+    /// Lease requests in flight, oldest first (at most
+    /// [`crate::MAX_LEASE_REQUESTS_IN_FLIGHT`]).
+    lease_calls: Vec<LeaseCall>,
     /// No lease request before this (backoff after a failed one).
     next_lease_at: Instant,
     reports: JoinSet<ReportDone>,
@@ -84,6 +94,20 @@ struct Flow {
     grace_end: Option<Instant>,
     /// The grace period ran out: the leases in hand were told to stop.
     grace_over: bool,
+}
+
+/// The first of `calls` to answer, and its place (oldest first when several
+/// are ready).
+async fn first_answer(calls: &mut [LeaseCall]) -> (usize, (Duration, Result<Answer, CallError>)) {
+    std::future::poll_fn(|cx| {
+        for (k, call) in calls.iter_mut().enumerate() {
+            if let std::task::Poll::Ready(answer) = call.as_mut().poll(cx) {
+                return std::task::Poll::Ready((k, answer));
+            }
+        }
+        std::task::Poll::Pending
+    })
+    .await
 }
 
 impl Worker {
@@ -175,7 +199,7 @@ impl Worker {
             batches: Batches::new(),
             finished_tx,
             finished_rx,
-            lease_call: None,
+            lease_calls: Vec::new(),
             next_lease_at: Instant::now(),
             reports: JoinSet::new(),
             stop_seen: None,
@@ -195,7 +219,7 @@ impl Worker {
             let stopping = flow.stop_seen.is_some();
             if stopping
                 && flow.batches.is_empty()
-                && flow.lease_call.is_none()
+                && flow.lease_calls.is_empty()
                 && flow.reports.is_empty()
             {
                 return Ok(());
@@ -205,7 +229,7 @@ impl Worker {
                     // Nothing can be asked for; what is in hand was granted
                     // to a registration the coordinator has forgotten.
                     flow.batches.abort_all();
-                } else if flow.batches.is_empty() && flow.lease_call.is_none() {
+                } else if flow.batches.is_empty() && flow.lease_calls.is_empty() {
                     self.touch_alive();
                     self.register().await?;
                     ticker = self.heartbeat_ticker();
@@ -216,7 +240,7 @@ impl Worker {
             let patience_end = flow
                 .stop_seen
                 .map(|t| t + self.cfg.shutdown_grace.min(STOP_LEASE_PATIENCE));
-            let lease_in_flight = flow.lease_call.is_some();
+            let lease_in_flight = !flow.lease_calls.is_empty();
             let next_lease_at = flow.next_lease_at;
             let backing_off = !stopping && !lease_in_flight && next_lease_at > Instant::now();
             let grace_end = flow.grace_end.filter(|_| !flow.grace_over);
@@ -227,14 +251,14 @@ impl Worker {
                         self.on_complete(done, &mut flow).await?;
                     }
                 }
-                answer = async { flow.lease_call.as_mut().expect("guarded").await }, if lease_in_flight => {
-                    flow.lease_call = None;
-                    self.on_lease_answer(answer, &mut flow).await?;
+                (k, (took, answer)) = first_answer(&mut flow.lease_calls), if lease_in_flight => {
+                    drop(flow.lease_calls.remove(k));
+                    self.on_lease_answer(answer, took, &mut flow).await?;
                 }
                 () = async { tokio::time::sleep_until(patience_end.expect("guarded")).await },
                     if lease_in_flight && patience_end.is_some() => {
-                    // The coordinator had nothing to give in time: cut the long-poll short.
-                    flow.lease_call = None;
+                    // The coordinator had nothing to give in time: cut the long-polls short.
+                    flow.lease_calls.clear();
                 }
                 () = tokio::time::sleep_until(next_lease_at), if backing_off => {}
                 () = async { tokio::time::sleep_until(grace_end.expect("guarded")).await },
@@ -259,20 +283,27 @@ impl Worker {
         }
     }
 
-    /// Starts a lease request if one is wanted: none in flight, not shutting
-    /// down, not backing off, and fewer than half a lease of candidates left
-    /// waiting for a thread.
+    /// Starts a lease request if one is wanted: fewer in flight than
+    /// [`crate::lease_requests_wanted`] says, not shutting down, not backing
+    /// off, and fewer than half a lease of candidates left waiting for a
+    /// thread.
     fn maybe_ask_for_lease(&mut self, flow: &mut Flow) {
         let Some(worker_id) = self.worker_id else {
             return;
         };
-        if flow.lease_call.is_some()
-            || flow.stop_seen.is_some()
-            || Instant::now() < flow.next_lease_at
-        {
+        if flow.stop_seen.is_some() || Instant::now() < flow.next_lease_at {
             return;
         }
         let max_candidates = self.next_lease_size();
+        let wanted = crate::lease_requests_wanted(
+            max_candidates,
+            self.cfg.threads,
+            self.seconds_per_candidate,
+            self.lease_round_trip_s,
+        );
+        if flow.lease_calls.len() >= wanted {
+            return;
+        }
         if flow.batches.unstarted() >= (max_candidates as usize).div_ceil(2).max(1) {
             return;
         }
@@ -285,14 +316,18 @@ impl Worker {
         let path = format!("/workers/{worker_id}/lease");
         let timeout = self.cfg.request_timeout + Duration::from_millis(wait_ms);
         let coord = self.coord.clone();
-        flow.lease_call = Some(Box::pin(
-            async move { coord.post(&path, &body, timeout).await },
-        ));
+        flow.lease_calls.push(Box::pin(async move {
+            let sent = Instant::now();
+            let answer = coord.post(&path, &body, timeout).await;
+            (sent.elapsed(), answer)
+        }));
     }
 
+    /// What a lease request that took `took` answered.
     async fn on_lease_answer(
         &mut self,
         answer: Result<Answer, CallError>,
+        took: Duration,
         flow: &mut Flow,
     ) -> Result<(), WorkerError> {
         match self.lease_outcome(answer)? {
@@ -308,6 +343,8 @@ impl Worker {
                     return Ok(());
                 };
                 self.stats.leases += 1;
+                self.lease_round_trip_s =
+                    Some(crate::next_lease_round_trip(self.lease_round_trip_s, took));
                 debug!(lease_id = %grant.lease_id, candidates = grant.items.len(), "leased");
                 let (slot, abort, unstarted) =
                     flow.batches

@@ -62,6 +62,11 @@ pub struct FakeState {
     pub report_delay: Duration,
     /// For each report attempt, how many leases had been granted when it came.
     pub grants_before_report: Vec<usize>,
+    /// Hold every lease request this long before looking for work.
+    pub lease_delay: Duration,
+    /// Lease requests being answered right now, and the most seen at once.
+    pub leases_in_flight: usize,
+    pub most_leases_in_flight: usize,
     /// Reports being held (see `report_delay`) right now.
     pub reports_in_flight: usize,
     /// Report attempts that came while another report was being held.
@@ -88,6 +93,9 @@ impl FakeState {
             stop_after_grant: false,
             report_delay: Duration::ZERO,
             grants_before_report: Vec::new(),
+            lease_delay: Duration::ZERO,
+            leases_in_flight: 0,
+            most_leases_in_flight: 0,
             reports_in_flight: 0,
             overlapping_reports: 0,
         }
@@ -264,6 +272,24 @@ async fn register(
     .into_response()
 }
 
+/// Counts a lease request in flight while it lives.
+struct LeaseInFlight(Shared);
+
+impl LeaseInFlight {
+    fn enter(shared: &Shared) -> LeaseInFlight {
+        let mut s = shared.lock();
+        s.leases_in_flight += 1;
+        s.most_leases_in_flight = s.most_leases_in_flight.max(s.leases_in_flight);
+        LeaseInFlight(shared.clone())
+    }
+}
+
+impl Drop for LeaseInFlight {
+    fn drop(&mut self) {
+        self.0.lock().leases_in_flight -= 1;
+    }
+}
+
 async fn lease(
     State(shared): State<Shared>,
     Path(id): Path<Uuid>,
@@ -272,6 +298,11 @@ async fn lease(
 ) -> Response {
     if let Err(r) = authorised(&shared, &headers) {
         return r;
+    }
+    let _in_flight = LeaseInFlight::enter(&shared);
+    let delay = shared.lock().lease_delay;
+    if !delay.is_zero() {
+        tokio::time::sleep(delay).await;
     }
     let until = Instant::now() + Duration::from_millis(body.wait_ms.min(60_000));
     loop {

@@ -180,6 +180,50 @@ pub(crate) fn lease_size(
     (wanted.min(f64::from(most)) as u32).max(1)
 }
 
+/// Most lease requests a worker keeps in flight. Two are enough to stop
+/// one round trip after another from pacing a worker whose leases are
+/// evaluated faster than they arrive; more would let one worker take a
+/// larger share of a generation's tail (a judgement).
+pub(crate) const MAX_LEASE_REQUESTS_IN_FLIGHT: usize = 2;
+
+/// Lease requests to keep in flight: two when a lease of `size` candidates
+/// at `seconds_per_candidate` each on `threads` threads takes less time
+/// than a lease request takes to be answered (`lease_round_trip_s`), so
+/// the threads would otherwise wait for the next lease; one otherwise, and
+/// before both were measured.
+pub(crate) fn lease_requests_wanted(
+    size: u32,
+    threads: usize,
+    seconds_per_candidate: Option<f64>,
+    lease_round_trip_s: Option<f64>,
+) -> usize {
+    match (seconds_per_candidate, lease_round_trip_s) {
+        (Some(per_candidate), Some(round_trip))
+            if per_candidate.is_finite()
+                && round_trip.is_finite()
+                && per_candidate * f64::from(size) / (threads.max(1) as f64) < round_trip =>
+        {
+            MAX_LEASE_REQUESTS_IN_FLIGHT
+        }
+        _ => 1,
+    }
+}
+
+/// The lease round trip's estimate after a grant that took `took`: it falls
+/// to a faster sample at once and rises by a quarter of the way to a slower
+/// one, each sample counted at most twice the estimate. A grant can include
+/// a long-poll's wait for work (a generation's barrier, an idle queue): that
+/// is not the network's pace, and counting it in full would send a second
+/// request where none is needed (a judgement).
+pub(crate) fn next_lease_round_trip(estimate_s: Option<f64>, took: Duration) -> f64 {
+    let sample = took.as_secs_f64();
+    match estimate_s {
+        Some(e) if sample < e => sample,
+        Some(e) => e + 0.25 * (sample.min(2.0 * e) - e),
+        None => sample,
+    }
+}
+
 fn default_name() -> String {
     let host = std::env::var("HOSTNAME")
         .ok()
@@ -277,6 +321,7 @@ pub async fn run(
         heartbeat_every: Duration::from_secs(5),
         stats: WorkerStats::default(),
         seconds_per_candidate: None,
+        lease_round_trip_s: None,
         stop: stop_rx,
     };
     let result = {
@@ -308,6 +353,36 @@ pub(crate) fn is_auth(status: u16) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_second_lease_request_goes_out_only_when_leases_are_evaluated_faster_than_they_arrive() {
+        // Not measured yet: one.
+        assert_eq!(lease_requests_wanted(4, 2, None, Some(0.002)), 1);
+        assert_eq!(lease_requests_wanted(4, 2, Some(1e-6), None), 1);
+        // ZDT1 (microseconds) against a 2-ms round trip: two.
+        assert_eq!(lease_requests_wanted(2, 2, Some(1e-6), Some(0.002)), 2);
+        // The corner (2.2 ms a candidate, 4 on 2 threads = 4.4 ms) against 2 ms: one.
+        assert_eq!(lease_requests_wanted(4, 2, Some(0.0022), Some(0.002)), 1);
+        // Non-finite measurements never ask for more.
+        assert_eq!(lease_requests_wanted(2, 2, Some(f64::NAN), Some(0.002)), 1);
+        assert_eq!(
+            lease_requests_wanted(2, 2, Some(1e-6), Some(f64::INFINITY)),
+            1
+        );
+    }
+
+    #[test]
+    fn the_lease_round_trip_falls_at_once_and_rises_slowly() {
+        let ms = Duration::from_millis;
+        assert_eq!(next_lease_round_trip(None, ms(8)), 0.008);
+        assert_eq!(next_lease_round_trip(Some(0.008), ms(2)), 0.002);
+        // A long-poll's 10 s counts as twice the estimate: 2 ms + 0.25 × 2 ms.
+        let e = next_lease_round_trip(Some(0.002), ms(10_000));
+        assert!((e - 0.0025).abs() < 1e-12, "{e}");
+        // A slightly slower sample: a quarter of the way.
+        let e = next_lease_round_trip(Some(0.002), ms(3));
+        assert!((e - 0.00225).abs() < 1e-12, "{e}");
+    }
 
     #[test]
     fn leases_are_sized_by_time_within_their_bounds() {

@@ -448,6 +448,49 @@ async fn the_next_lease_is_asked_for_while_a_batch_is_evaluated() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cheap_leases_are_asked_for_two_at_a_time() {
+    // ZDT1 costs microseconds; each lease takes 30 ms to be answered.
+    let mut state = FakeState::new(TOKEN);
+    state.pending.extend(items("zdt1", 40, zdt1_dim()));
+    state.lease_delay = Duration::from_millis(30);
+    let fake = FakeCoordinator::start(state).await.unwrap();
+    let mut cfg = config(vec![fake.url()]);
+    cfg.batch = 2;
+    let stats = run_until(cfg, fake.state.clone(), |s| s.results() == 40).await;
+    let s = fake.lock();
+    assert_eq!(
+        s.most_leases_in_flight, 2,
+        "a second request while the first travels"
+    );
+    // Every candidate reported once, under the lease it was granted with.
+    assert_eq!(s.grants.len(), 20);
+    assert_eq!(s.reports.len(), 20);
+    let mut reported: Vec<u64> = s
+        .reports
+        .iter()
+        .flat_map(|(_, r)| r.results.iter().map(|x| x.candidate_id))
+        .collect();
+    reported.sort_unstable();
+    assert_eq!(reported, (0..40).collect::<Vec<u64>>());
+    assert_eq!(stats.results_accepted, 40);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn costly_leases_are_asked_for_one_at_a_time() {
+    // A lease of 4 candidates of 50 ms on 2 threads is 100 ms of work; a
+    // lease takes 20 ms to be answered.
+    let mut state = slow_work(16);
+    state.lease_delay = Duration::from_millis(20);
+    let fake = FakeCoordinator::start(state).await.unwrap();
+    let mut cfg = config(vec![fake.url()]);
+    cfg.registry = slow_registry(Duration::from_millis(50));
+    let stats = run_until(cfg, fake.state.clone(), |s| s.results() == 16).await;
+    let s = fake.lock();
+    assert_eq!(s.most_leases_in_flight, 1);
+    assert_eq!(stats.results_accepted, 16);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_threads_go_on_while_a_report_travels() {
     let mut state = slow_work(12);
     // Each report takes longer to answer than a batch takes to evaluate.

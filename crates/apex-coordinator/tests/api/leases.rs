@@ -397,3 +397,55 @@ async fn a_long_poll_is_held_no_longer_than_the_coordinators_maximum() {
     );
     app.stop().await;
 }
+
+/// A worker's lease requests in flight together (a pipelined worker sends
+/// two; on PostgreSQL the dispatcher may serve them in calls running side by
+/// side) are each answered, and no candidate is handed out twice.
+async fn concurrent_lease_requests_share_nothing(db: &TestDb) {
+    let app = spawn_app(test_config(db)).await;
+    let worker_token = app.token("admin", Role::Worker).await;
+    app.submit(ADMIN_TOKEN, &json!({"name": "many", "problem": {"name": "zdt1"}, "algorithm": {"population": 40, "generations": 1}}))
+        .await;
+    let w = app.register(&worker_token, "eager").await;
+    let requests: Vec<_> = (0..8)
+        .map(|_| {
+            let client = app.client.clone();
+            let url = app.url(&format!("/workers/{w}/lease"));
+            let token = worker_token.clone();
+            tokio::spawn(async move {
+                let r = client
+                    .post(url)
+                    .bearer_auth(token)
+                    .json(&apex_proto::LeaseRequest {
+                        max_candidates: 5,
+                        wait_ms: 0,
+                    })
+                    .send()
+                    .await
+                    .expect("lease");
+                assert_eq!(r.status(), StatusCode::OK);
+                r.json::<apex_proto::LeaseGrant>().await.expect("grant")
+            })
+        })
+        .collect();
+    let mut leased = Vec::new();
+    let mut leases = std::collections::BTreeSet::new();
+    for request in requests {
+        let grant = request.await.expect("joined");
+        assert!(leases.insert(grant.lease_id), "a lease handed out twice");
+        assert_eq!(grant.items.len(), 5);
+        leased.extend(grant.items.iter().map(|i| i.candidate_id));
+    }
+    leased.sort_unstable();
+    let mut unique = leased.clone();
+    unique.dedup();
+    assert_eq!(unique, leased, "a candidate in two leases");
+    assert_eq!(leased.len(), 40);
+    assert!(app.lease(&worker_token, w, 5, 0).await.is_none());
+    app.stop().await;
+}
+both_engines!(
+    concurrent_leases_sqlite,
+    concurrent_leases_postgres,
+    concurrent_lease_requests_share_nothing
+);
