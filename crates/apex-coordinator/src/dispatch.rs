@@ -61,19 +61,26 @@ async fn run(store: Store, lease_ms: i64, mut rx: mpsc::UnboundedReceiver<(Lease
         let Ok(call) = calls.clone().acquire_owned().await else {
             return;
         };
-        let mut batch = vec![first];
-        while batch.len() < MAX_ASKS_PER_CALL {
-            match rx.try_recv() {
-                Ok(next) => batch.push(next),
-                Err(_) => break,
-            }
-        }
+        let batch = with_waiting(first, &mut rx);
         let store = store.clone();
         tokio::spawn(async move {
             serve(&store, lease_ms, batch).await;
             drop(call);
         });
     }
+}
+
+/// `first` and whatever else is waiting in `rx` right now, at most
+/// [`MAX_ASKS_PER_CALL`] in all.
+fn with_waiting<T>(first: T, rx: &mut mpsc::UnboundedReceiver<T>) -> Vec<T> {
+    let mut batch = vec![first];
+    while batch.len() < MAX_ASKS_PER_CALL {
+        match rx.try_recv() {
+            Ok(next) => batch.push(next),
+            Err(_) => break,
+        }
+    }
+    batch
 }
 
 /// Serves one batch of asks with one store call.
@@ -141,13 +148,7 @@ impl ReportDispatcher {
 
 async fn run_reports(store: Store, mut rx: mpsc::UnboundedReceiver<(ReportAsk, ReportReply)>) {
     while let Some(first) = rx.recv().await {
-        let mut batch = vec![first];
-        while batch.len() < MAX_ASKS_PER_CALL {
-            match rx.try_recv() {
-                Ok(next) => batch.push(next),
-                Err(_) => break,
-            }
-        }
+        let batch = with_waiting(first, &mut rx);
         let (asks, replies): (Vec<ReportAsk>, Vec<ReportReply>) = batch.into_iter().unzip();
         match store.report_many(&asks, crate::now_ms()).await {
             Ok(answers) => {

@@ -248,6 +248,13 @@ pub(crate) trait Dialect: Send + Sync + Sized + 'static {
     /// `(candidate_id, x)` of up to `$3` pending candidates of job `$1`,
     /// generation `$2`, by candidate id.
     const PICK: &'static str;
+    /// [`Dialect::PICK`] that also leases what it picks: marks the rows
+    /// leased to `$4` and writes that lease (worker `$5`, created at `$6`,
+    /// deadline `$7`) when it picked any. For a call that serves one ask
+    /// from one job, one round trip instead of a pick and a mark (PostgreSQL);
+    /// `None`: the pick and the mark run one after the other (SQLite, in
+    /// process, gains nothing from one).
+    const PICK_LEASING: Option<&'static str>;
     /// Leases the candidates of a batch (job, candidate, lease).
     const MARK_LEASED: &'static str;
     /// Inserts active leases from a batch (id, worker, items), then the

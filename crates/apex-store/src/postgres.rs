@@ -128,6 +128,23 @@ impl Dialect for PgDialect {
     const PICK: &'static str = "SELECT candidate_id, x FROM candidates \
          WHERE job_id = $1 AND generation = $2 AND status = 'pending' AND status <> 'done' \
          ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED";
+    // The picked rows are locked by the CTE (skipping those another
+    // transaction holds), marked by the next, and counted into the lease row
+    // by the last; the lease is written only when something was picked.
+    const PICK_LEASING: Option<&'static str> = Some(
+        "WITH picked AS ( \
+             SELECT job_id, candidate_id, x FROM candidates \
+             WHERE job_id = $1 AND generation = $2 AND status = 'pending' AND status <> 'done' \
+             ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED), \
+         marked AS ( \
+             UPDATE candidates c SET status = 'leased', lease_id = $4 \
+             FROM picked p WHERE c.job_id = p.job_id AND c.candidate_id = p.candidate_id \
+             RETURNING c.candidate_id, p.x), \
+         written AS ( \
+             INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
+             SELECT $4, $5, 'active', count(*), $6, $7 FROM marked HAVING count(*) > 0) \
+         SELECT candidate_id, x FROM marked ORDER BY candidate_id",
+    );
     const MARK_LEASED: &'static str =
         "UPDATE candidates c SET status = 'leased', lease_id = v.lease_id \
          FROM unnest($1::uuid[], $2::bigint[], $3::uuid[]) AS v(job_id, candidate_id, lease_id) \

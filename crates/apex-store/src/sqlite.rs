@@ -120,6 +120,7 @@ impl Dialect for SqliteDialect {
         "INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
          SELECT value ->> 0, value ->> 1, 'active', value ->> 2, $2, $3 FROM json_each($1)";
     const MARK_LEASED_WRITING_LEASES: Option<&'static str> = None;
+    const PICK_LEASING: Option<&'static str> = None;
     const LEASE_ROW: &'static str = "SELECT worker_id, state, expires_at FROM leases WHERE id = $1";
     const EXTEND_LEASE: &'static str =
         "UPDATE leases SET expires_at = max(expires_at, $1) WHERE id = $2 RETURNING expires_at";

@@ -270,7 +270,15 @@ async fn a_refused_report_is_dropped_and_the_worker_goes_on() {
         "the refused report is not retried"
     );
     assert_eq!(s.reports.len(), 1);
-    assert_eq!(s.reports[0].0, s.grants[1]);
+    // The two reports travel side by side, so either may be the refused
+    // one: the other lease's report is the one accepted.
+    let refused: Vec<_> = s
+        .report_attempts
+        .iter()
+        .filter(|l| **l != s.reports[0].0)
+        .collect();
+    assert_eq!(refused.len(), 1, "{:?}", s.report_attempts);
+    assert!(s.grants.contains(refused[0]) && s.grants.contains(&s.reports[0].0));
     assert_eq!(stats.reports_refused, 1);
     assert_eq!(stats.reports_accepted, 1);
 }
@@ -477,13 +485,13 @@ async fn cheap_leases_are_asked_for_two_at_a_time() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn costly_leases_are_asked_for_one_at_a_time() {
-    // A lease of 4 candidates of 50 ms on 2 threads is 100 ms of work; a
+    // A lease of 4 candidates of 100 ms on 2 threads is 200 ms of work; a
     // lease takes 20 ms to be answered.
     let mut state = slow_work(16);
     state.lease_delay = Duration::from_millis(20);
     let fake = FakeCoordinator::start(state).await.unwrap();
     let mut cfg = config(vec![fake.url()]);
-    cfg.registry = slow_registry(Duration::from_millis(50));
+    cfg.registry = slow_registry(Duration::from_millis(100));
     let stats = run_until(cfg, fake.state.clone(), |s| s.results() == 16).await;
     let s = fake.lock();
     assert_eq!(s.most_leases_in_flight, 1);

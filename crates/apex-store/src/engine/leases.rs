@@ -37,6 +37,15 @@ pub(crate) type Held = (LeaseId, WorkerId);
 /// A picked candidate: (job, candidate id, generation, x).
 type Pick = (JobId, i64, i64, String);
 
+/// The lease a call that serves one ask writes with its pick, where the
+/// dialect has `PICK_LEASING`.
+struct DirectLease {
+    lease: LeaseId,
+    worker: WorkerId,
+    now: i64,
+    expires_at: i64,
+}
+
 shared_impl! {
     /// One ask of `lease_many`.
     pub(crate) async fn lease_batch(
@@ -79,13 +88,27 @@ shared_impl! {
         let mut taken: HashMap<JobId, BTreeSet<i64>> = HashMap::new();
         // The problem and spec (as stored) of every job picked from.
         let mut specs: HashMap<JobId, (String, String)> = HashMap::new();
+        // A call for one ask may pick and lease in one statement: its lease
+        // id is chosen before the pick.
+        let direct = match (D::PICK_LEASING, asks, known.as_slice()) {
+            (Some(_), [ask], [true]) => Some(DirectLease {
+                lease: LeaseId::new_random(),
+                worker: ask.worker,
+                now,
+                expires_at,
+            }),
+            _ => None,
+        };
+        let mut leased_directly = None;
         for group in group_asks(asks, &known) {
             let first = &asks[group[0].0];
             let need: u64 = group
                 .iter()
                 .map(|&(_, n)| n as u64)
                 .fold(0u64, u64::saturating_add);
-            let picks = Self::pick(&mut tx, first, need, &mut taken, &mut specs).await?;
+            let (picks, leased) =
+                Self::pick(&mut tx, first, need, &mut taken, &mut specs, direct.as_ref()).await?;
+            leased_directly = leased_directly.or(leased);
             shares.extend(share_out(&group, picks));
         }
         let mut answers = initial_lease_answers(&known);
@@ -93,50 +116,20 @@ shared_impl! {
             tx.commit().await?;
             return Ok(answers);
         }
-        // One statement marks every picked candidate, one writes every lease.
-        let leases: Vec<LeaseId> = shares.iter().map(|_| LeaseId::new_random()).collect();
-        let (mut job_ids, mut candidate_ids, mut lease_ids) = (Vec::new(), Vec::new(), Vec::new());
-        let mut rows = Vec::with_capacity(shares.len());
-        for ((ask, share), lease) in shares.iter().zip(&leases) {
-            for (job, candidate, ..) in share {
-                job_ids.push(job.0);
-                candidate_ids.push(*candidate);
-                lease_ids.push(lease.0);
-            }
-            rows.push((*lease, asks[*ask].worker, share.len()));
-        }
-        let picked = job_ids.len() as u64;
-        let marks = vec![
-            Column::Ids(job_ids),
-            Column::Ints(candidate_ids),
-            Column::Ids(lease_ids),
-        ];
-        let marked = match D::MARK_LEASED_WRITING_LEASES {
-            // One round trip for both (PostgreSQL).
-            Some(sql) => {
-                let args = Args::<D>::new()
-                    .batch(marks)?
-                    .batch(lease_columns(&rows))?
-                    .bind(now)?
-                    .bind(expires_at)?;
-                sqlx::query_with(sql, args.0)
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))?
+        let leases: Vec<LeaseId> = match leased_directly {
+            // The one ask's lease, written with the pick.
+            Some(lease) if shares.len() == 1 => vec![lease],
+            Some(_) => {
+                return Err(StoreError::Conflict {
+                    what: "one ask's pick shared out to several".into(),
+                })
             }
             None => {
-                let args = Args::<D>::new().batch(marks)?;
-                let marked = sqlx::query_with(D::MARK_LEASED, args.0).execute(&mut *tx).await?;
-                Self::insert_leases(&mut tx, &rows, now, expires_at).await?;
-                marked
+                let leases: Vec<LeaseId> = shares.iter().map(|_| LeaseId::new_random()).collect();
+                Self::mark_leased(&mut tx, asks, &shares, &leases, now, expires_at).await?;
+                leases
             }
         };
-        if D::rows_affected(&marked) != picked {
-            // Cannot happen while this transaction holds the picked rows.
-            return Err(StoreError::Conflict {
-                what: "candidates changed while being leased".into(),
-            });
-        }
         tx.commit().await?;
 
         let mut parsed: HashMap<JobId, (String, Value)> = HashMap::with_capacity(specs.len());
@@ -168,6 +161,62 @@ shared_impl! {
         Ok(answers)
     }
 
+    /// Marks every picked candidate leased and writes every lease: a
+    /// statement each, or one for both where the dialect has
+    /// `MARK_LEASED_WRITING_LEASES`.
+    async fn mark_leased(
+        tx: &mut Conn<D>,
+        asks: &[LeaseAsk],
+        shares: &[(usize, Vec<Pick>)],
+        leases: &[LeaseId],
+        now: i64,
+        expires_at: i64,
+    ) -> Result<()> {
+        let (mut job_ids, mut candidate_ids, mut lease_ids) = (Vec::new(), Vec::new(), Vec::new());
+        let mut rows = Vec::with_capacity(shares.len());
+        for ((ask, share), lease) in shares.iter().zip(leases) {
+            for (job, candidate, ..) in share {
+                job_ids.push(job.0);
+                candidate_ids.push(*candidate);
+                lease_ids.push(lease.0);
+            }
+            rows.push((*lease, asks[*ask].worker, share.len()));
+        }
+        let picked = job_ids.len() as u64;
+        let marks = vec![
+            Column::Ids(job_ids),
+            Column::Ints(candidate_ids),
+            Column::Ids(lease_ids),
+        ];
+        let marked = match D::MARK_LEASED_WRITING_LEASES {
+            // One round trip for both (PostgreSQL).
+            Some(sql) => {
+                let args = Args::<D>::new()
+                    .batch(marks)?
+                    .batch(lease_columns(&rows))?
+                    .bind(now)?
+                    .bind(expires_at)?;
+                sqlx::query_with(sql, args.0)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))?
+            }
+            None => {
+                let args = Args::<D>::new().batch(marks)?;
+                let marked = sqlx::query_with(D::MARK_LEASED, args.0).execute(&mut *tx).await?;
+                Self::insert_leases(tx, &rows, now, expires_at).await?;
+                marked
+            }
+        };
+        if D::rows_affected(&marked) != picked {
+            // Cannot happen while this transaction holds the picked rows.
+            return Err(StoreError::Conflict {
+                what: "candidates changed while being leased".into(),
+            });
+        }
+        Ok(())
+    }
+
     /// Up to `need` pending candidates for the asks like `first`, shared
     /// between the running jobs that can serve them by the fair share, in
     /// lease order (job by job in the share's order, each in candidate
@@ -181,7 +230,8 @@ shared_impl! {
         need: u64,
         taken: &mut HashMap<JobId, BTreeSet<i64>>,
         specs: &mut HashMap<JobId, (String, String)>,
-    ) -> Result<Vec<Pick>> {
+        direct: Option<&DirectLease>,
+    ) -> Result<(Vec<Pick>, Option<LeaseId>)> {
         // The running jobs that can serve this group, least recently
         // served first (the fair share's tie-break, see `fair.rs`).
         let args = Args::<D>::new()
@@ -191,7 +241,7 @@ shared_impl! {
         let rows: Vec<Eligible<D::Id>> =
             sqlx::query_as_with(D::ELIGIBLE_JOBS, args.0).fetch_all(&mut *tx).await?;
         if rows.is_empty() {
-            return Ok(Vec::new());
+            return Ok((Vec::new(), None));
         }
         let mut jobs: Vec<(JobId, i64, TeamId, i64)> = Vec::with_capacity(rows.len());
         let mut about: Vec<(String, String)> = Vec::with_capacity(rows.len());
@@ -225,18 +275,49 @@ shared_impl! {
             })
             .collect();
         let mut picked: Vec<(usize, i64, String)> = Vec::new();
+        // The lease written with its pick, if any.
+        let mut written_lease: Option<LeaseId> = None;
         let mut picker = fair::Picker::new(contenders, need);
         while let Some(round) = picker.round() {
             for (k, n) in round {
                 let (job, generation, ..) = jobs[k];
                 let skip = taken.get(&job).map_or(0, BTreeSet::len);
-                let rows: Vec<(i64, String)> = sqlx::query_as(D::PICK)
-                    .persistent(D::PREPARE_PARAMETER_SENSITIVE)
-                    .bind(id::<D>(job))
-                    .bind(generation)
-                    .bind(count(usize::try_from(n).unwrap_or(usize::MAX)).saturating_add(count(skip)))
-                    .fetch_all(&mut *tx)
-                    .await?;
+                let limit = count(usize::try_from(n).unwrap_or(usize::MAX)).saturating_add(count(skip));
+                // One job and one ask: its one round picks and leases at once
+                // (a single contender is served in a single round).
+                let leasing = match (D::PICK_LEASING, direct) {
+                    (Some(sql), Some(d)) if jobs.len() == 1 && written_lease.is_none() => Some((sql, d)),
+                    _ => None,
+                };
+                let rows: Vec<(i64, String)> = match leasing {
+                    Some((sql, d)) => {
+                        let rows: Vec<(i64, String)> = sqlx::query_as(sql)
+                            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+                            .bind(id::<D>(job))
+                            .bind(generation)
+                            .bind(limit)
+                            .bind(id::<D>(d.lease))
+                            .bind(id::<D>(d.worker))
+                            .bind(d.now)
+                            .bind(d.expires_at)
+                            .fetch_all(&mut *tx)
+                            .await
+                            .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))?;
+                        if !rows.is_empty() {
+                            written_lease = Some(d.lease);
+                        }
+                        rows
+                    }
+                    None => {
+                        sqlx::query_as(D::PICK)
+                            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+                            .bind(id::<D>(job))
+                            .bind(generation)
+                            .bind(limit)
+                            .fetch_all(&mut *tx)
+                            .await?
+                    }
+                };
                 let seen = taken.entry(job).or_default();
                 let fresh: Vec<(i64, String)> = rows
                     .into_iter()
@@ -253,10 +334,11 @@ shared_impl! {
         for &(k, ..) in &picked {
             specs.entry(jobs[k].0).or_insert_with(|| std::mem::take(&mut about[k]));
         }
-        Ok(picked
+        let picks = picked
             .into_iter()
             .map(|(k, candidate, x)| (jobs[k].0, candidate, jobs[k].1, x))
-            .collect())
+            .collect();
+        Ok((picks, written_lease))
     }
 
     /// Moves the deadline of `worker`'s lease to `until` if later (the

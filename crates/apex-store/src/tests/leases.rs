@@ -29,6 +29,22 @@ async fn lease_then_report_completes_the_generation() {
         let x: Value = serde_json::from_str(&first.x_json).unwrap();
         assert_eq!(x, candidates(0, 1)[0].x);
         assert_eq!(s.queue_depth().await.unwrap(), 2);
+        // The lease row and the marks (on PostgreSQL written by the pick's
+        // own statement, on SQLite by two more).
+        let lease_rows = format!(
+            "SELECT count(*) FROM leases WHERE id = '{}' AND state = 'active' AND items = 4 \
+             AND worker_id = '{}' AND created_at = {} AND expires_at = {}",
+            lease.id.0,
+            r.worker.0,
+            T0 + 10,
+            T0 + 10 + LEASE_MS
+        );
+        assert_eq!(db.raw_count(&lease_rows).await, 1);
+        let marked = format!(
+            "SELECT count(*) FROM candidates WHERE status = 'leased' AND lease_id = '{}'",
+            lease.id.0
+        );
+        assert_eq!(db.raw_count(&marked).await, 4);
 
         // A worker for another problem gets nothing.
         let other = s
