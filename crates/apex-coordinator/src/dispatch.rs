@@ -83,6 +83,13 @@ fn with_waiting<T>(first: T, rx: &mut mpsc::UnboundedReceiver<T>) -> Vec<T> {
     batch
 }
 
+/// Each answer to its ask's request (a request that went away is not told).
+fn send_each<T>(replies: Vec<oneshot::Sender<T>>, answers: Vec<T>) {
+    for (reply, answer) in replies.into_iter().zip(answers) {
+        let _ = reply.send(answer);
+    }
+}
+
 /// Serves one batch of asks with one store call.
 async fn serve(store: &Store, lease_ms: i64, mut batch: Vec<(LeaseAsk, Reply)>) {
     // Asks whose request has gone away (client disconnected) are dropped
@@ -93,11 +100,7 @@ async fn serve(store: &Store, lease_ms: i64, mut batch: Vec<(LeaseAsk, Reply)>) 
     }
     let (asks, replies): (Vec<LeaseAsk>, Vec<Reply>) = batch.into_iter().unzip();
     match store.lease_many(&asks, lease_ms, crate::now_ms()).await {
-        Ok(answers) => {
-            for (reply, answer) in replies.into_iter().zip(answers) {
-                let _ = reply.send(answer);
-            }
-        }
+        Ok(answers) => send_each(replies, answers),
         // The call as a whole failed (database unavailable, a bad ask):
         // serve each alone, so that each gets its own answer.
         Err(_) => {
@@ -151,11 +154,7 @@ async fn run_reports(store: Store, mut rx: mpsc::UnboundedReceiver<(ReportAsk, R
         let batch = with_waiting(first, &mut rx);
         let (asks, replies): (Vec<ReportAsk>, Vec<ReportReply>) = batch.into_iter().unzip();
         match store.report_many(&asks, crate::now_ms()).await {
-            Ok(answers) => {
-                for (reply, answer) in replies.into_iter().zip(answers) {
-                    let _ = reply.send(answer);
-                }
-            }
+            Ok(answers) => send_each(replies, answers),
             Err(_) => {
                 for (ask, reply) in asks.into_iter().zip(replies) {
                     let answer = store

@@ -18,6 +18,22 @@ use crate::{migrate, Result, StoreOptions};
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct PgDialect;
 
+/// The lease pick of `$1`'s generation `$2`, up to `$3` rows by candidate
+/// id, selecting the given columns: written once for `PICK` and
+/// `PICK_LEASING`. Rows another transaction is leasing are skipped, not
+/// waited for.
+macro_rules! pick {
+    ($columns:literal) => {
+        concat!(
+            "SELECT ",
+            $columns,
+            " FROM candidates \
+             WHERE job_id = $1 AND generation = $2 AND status = 'pending' AND status <> 'done' \
+             ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED"
+        )
+    };
+}
+
 impl Dialect for PgDialect {
     type DB = Postgres;
     /// Ids are `uuid` columns.
@@ -125,17 +141,14 @@ impl Dialect for PgDialect {
                          AND c.status = 'leased' AND c.status <> 'done') \
          FROM unnest($1::uuid[], $2::bigint[]) AS u(id, g)";
     // Rows another transaction is leasing are skipped, not waited for.
-    const PICK: &'static str = "SELECT candidate_id, x FROM candidates \
-         WHERE job_id = $1 AND generation = $2 AND status = 'pending' AND status <> 'done' \
-         ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED";
+    const PICK: &'static str = pick!("candidate_id, x");
     // The picked rows are locked by the CTE (skipping those another
     // transaction holds), marked by the next, and counted into the lease row
     // by the last; the lease is written only when something was picked.
-    const PICK_LEASING: Option<&'static str> = Some(
-        "WITH picked AS ( \
-             SELECT job_id, candidate_id, x FROM candidates \
-             WHERE job_id = $1 AND generation = $2 AND status = 'pending' AND status <> 'done' \
-             ORDER BY candidate_id LIMIT $3 FOR UPDATE SKIP LOCKED), \
+    const PICK_LEASING: Option<&'static str> = Some(concat!(
+        "WITH picked AS (",
+        pick!("job_id, candidate_id, x"),
+        "), \
          marked AS ( \
              UPDATE candidates c SET status = 'leased', lease_id = $4 \
              FROM picked p WHERE c.job_id = p.job_id AND c.candidate_id = p.candidate_id \
@@ -143,8 +156,8 @@ impl Dialect for PgDialect {
          written AS ( \
              INSERT INTO leases (id, worker_id, state, items, created_at, expires_at) \
              SELECT $4, $5, 'active', count(*), $6, $7 FROM marked HAVING count(*) > 0) \
-         SELECT candidate_id, x FROM marked ORDER BY candidate_id",
-    );
+         SELECT candidate_id, x FROM marked ORDER BY candidate_id"
+    ));
     const MARK_LEASED: &'static str =
         "UPDATE candidates c SET status = 'leased', lease_id = v.lease_id \
          FROM unnest($1::uuid[], $2::bigint[], $3::uuid[]) AS v(job_id, candidate_id, lease_id) \

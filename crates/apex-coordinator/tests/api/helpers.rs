@@ -306,6 +306,24 @@ impl TestApp {
             .worker_id
     }
 
+    /// A lease request of `worker`, not yet sent (it owns what it needs, so
+    /// it can be sent from a task of its own).
+    pub fn lease_request(
+        &self,
+        token: &str,
+        worker: Uuid,
+        n: u32,
+        wait_ms: u64,
+    ) -> reqwest::RequestBuilder {
+        self.client
+            .post(self.url(&format!("/workers/{worker}/lease")))
+            .bearer_auth(token)
+            .json(&LeaseRequest {
+                max_candidates: n,
+                wait_ms,
+            })
+    }
+
     pub async fn lease(
         &self,
         token: &str,
@@ -314,13 +332,7 @@ impl TestApp {
         wait_ms: u64,
     ) -> Option<LeaseGrant> {
         let r = self
-            .client
-            .post(self.url(&format!("/workers/{worker}/lease")))
-            .bearer_auth(token)
-            .json(&LeaseRequest {
-                max_candidates: n,
-                wait_ms,
-            })
+            .lease_request(token, worker, n, wait_ms)
             .send()
             .await
             .expect("lease");

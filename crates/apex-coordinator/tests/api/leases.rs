@@ -175,20 +175,8 @@ async fn shutdown_ends_long_polls(db: &TestDb) {
     let app = spawn_app(test_config(db)).await;
     let worker_token = app.token("admin", Role::Worker).await;
     let w = app.register(&worker_token, "poller").await;
-    let url = app.url(&format!("/workers/{w}/lease"));
-    let client = app.client.clone();
-    let poll = tokio::spawn(async move {
-        client
-            .post(url)
-            .bearer_auth(worker_token)
-            .json(&apex_proto::LeaseRequest {
-                max_candidates: 10,
-                wait_ms: 60_000,
-            })
-            .send()
-            .await
-            .map(|r| r.status())
-    });
+    let request = app.lease_request(&worker_token, w, 10, 60_000);
+    let poll = tokio::spawn(async move { request.send().await.map(|r| r.status()) });
     tokio::time::sleep(Duration::from_millis(300)).await;
     let start = std::time::Instant::now();
     app.stop().await;
@@ -409,20 +397,9 @@ async fn concurrent_lease_requests_share_nothing(db: &TestDb) {
     let w = app.register(&worker_token, "eager").await;
     let requests: Vec<_> = (0..8)
         .map(|_| {
-            let client = app.client.clone();
-            let url = app.url(&format!("/workers/{w}/lease"));
-            let token = worker_token.clone();
+            let request = app.lease_request(&worker_token, w, 5, 0);
             tokio::spawn(async move {
-                let r = client
-                    .post(url)
-                    .bearer_auth(token)
-                    .json(&apex_proto::LeaseRequest {
-                        max_candidates: 5,
-                        wait_ms: 0,
-                    })
-                    .send()
-                    .await
-                    .expect("lease");
+                let r = request.send().await.expect("lease");
                 assert_eq!(r.status(), StatusCode::OK);
                 r.json::<apex_proto::LeaseGrant>().await.expect("grant")
             })

@@ -474,13 +474,7 @@ async fn another_evaluation_version_gets_no_work(db: &TestDb) {
     .await;
     let app = spawn_app(test_config(db)).await;
     let r = app
-        .client
-        .post(app.url(&format!("/workers/{id}/lease")))
-        .bearer_auth(&token)
-        .json(&apex_proto::LeaseRequest {
-            max_candidates: 4,
-            wait_ms: 0,
-        })
+        .lease_request(&token, id, 4, 0)
         .send()
         .await
         .expect("lease");

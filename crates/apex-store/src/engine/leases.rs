@@ -284,40 +284,13 @@ shared_impl! {
                 let skip = taken.get(&job).map_or(0, BTreeSet::len);
                 let limit = count(usize::try_from(n).unwrap_or(usize::MAX)).saturating_add(count(skip));
                 // One job and one ask: its one round picks and leases at once
-                // (a single contender is served in a single round).
-                let leasing = match (D::PICK_LEASING, direct) {
-                    (Some(sql), Some(d)) if jobs.len() == 1 && written_lease.is_none() => Some((sql, d)),
-                    _ => None,
-                };
-                let rows: Vec<(i64, String)> = match leasing {
-                    Some((sql, d)) => {
-                        let rows: Vec<(i64, String)> = sqlx::query_as(sql)
-                            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
-                            .bind(id::<D>(job))
-                            .bind(generation)
-                            .bind(limit)
-                            .bind(id::<D>(d.lease))
-                            .bind(id::<D>(d.worker))
-                            .bind(d.now)
-                            .bind(d.expires_at)
-                            .fetch_all(&mut *tx)
-                            .await
-                            .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))?;
-                        if !rows.is_empty() {
-                            written_lease = Some(d.lease);
-                        }
-                        rows
-                    }
-                    None => {
-                        sqlx::query_as(D::PICK)
-                            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
-                            .bind(id::<D>(job))
-                            .bind(generation)
-                            .bind(limit)
-                            .fetch_all(&mut *tx)
-                            .await?
-                    }
-                };
+                // (a single contender is served in a single round, and with
+                // nothing taken before it every row picked is handed out).
+                let leasing = direct.filter(|_| jobs.len() == 1 && skip == 0 && written_lease.is_none());
+                let rows = Self::pick_rows(tx, job, generation, limit, leasing).await?;
+                if let (Some(d), false) = (leasing, rows.is_empty()) {
+                    written_lease = Some(d.lease);
+                }
                 let seen = taken.entry(job).or_default();
                 let fresh: Vec<(i64, String)> = rows
                     .into_iter()
@@ -339,6 +312,38 @@ shared_impl! {
             .map(|(k, candidate, x)| (jobs[k].0, candidate, jobs[k].1, x))
             .collect();
         Ok((picks, written_lease))
+    }
+
+    /// `(candidate_id, x)` of up to `limit` pending candidates of `job`'s
+    /// `generation`; with `leasing`, leased to that lease in the same
+    /// statement (`Dialect::PICK_LEASING`).
+    async fn pick_rows(
+        tx: &mut Conn<D>,
+        job: JobId,
+        generation: i64,
+        limit: i64,
+        leasing: Option<&DirectLease>,
+    ) -> Result<Vec<(i64, String)>> {
+        let (sql, lease) = match (D::PICK_LEASING, leasing) {
+            (Some(sql), Some(d)) => (sql, Some(d)),
+            _ => (D::PICK, None),
+        };
+        let mut query = sqlx::query_as(sql)
+            .persistent(D::PREPARE_PARAMETER_SENSITIVE)
+            .bind(id::<D>(job))
+            .bind(generation)
+            .bind(limit);
+        if let Some(d) = lease {
+            query = query
+                .bind(id::<D>(d.lease))
+                .bind(id::<D>(d.worker))
+                .bind(d.now)
+                .bind(d.expires_at);
+        }
+        query
+            .fetch_all(&mut *tx)
+            .await
+            .map_err(taken_or_missing(|| "lease id collision".to_owned(), "worker"))
     }
 
     /// Moves the deadline of `worker`'s lease to `until` if later (the
