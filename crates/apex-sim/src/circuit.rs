@@ -20,6 +20,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::periodic::rem_euclid_near;
 use crate::spline::{penalty_for_cutoff, PeriodicFit, PeriodicSpline};
 use crate::track::{
     wrap_to_pi, CentrePoint, CircuitWindow, Environment, SectionLayout, Side, Track,
@@ -554,14 +555,21 @@ impl FittedCurve {
     /// `count` samples evenly spaced in arc length over one lap of the curve,
     /// with heading and curvature from the spline's derivatives.
     pub fn resample(&self, count: usize) -> Vec<CurveSample> {
+        let mut heading_prev = None;
+        self.sample_params(count)
+            .map(|(s, t)| self.sample_at(s, t, &mut heading_prev))
+            .collect()
+    }
+
+    /// The arc length and parameter of each of `count` samples evenly spaced
+    /// in arc length over one lap.
+    fn sample_params(&self, count: usize) -> impl Iterator<Item = (f64, f64)> + '_ {
         let length = self.length_m();
         let spacing = length / count as f64;
         let dt = self.dt();
         let last = self.grid_s.len() - 2;
-        let mut out = Vec::with_capacity(count);
         let mut j = 0usize;
-        let mut heading_prev: Option<f64> = None;
-        for k in 0..count {
+        (0..count).map(move |k| {
             let target = k as f64 * spacing;
             while j < last && self.grid_s[j + 1] <= target {
                 j += 1;
@@ -577,23 +585,34 @@ impl FittedCurve {
             let m1 = h / self.grid_speed[j + 1].max(1e-9);
             let (u2, u3) = (u * u, u * u * u);
             let ti = a + (-2.0 * u3 + 3.0 * u2) * dt + (u3 - 2.0 * u2 + u) * m0 + (u3 - u2) * m1;
-            let (p, d, dd) = self.eval(ti);
-            let v2 = d[0] * d[0] + d[1] * d[1];
-            let raw = d[1].atan2(d[0]);
-            let heading = match heading_prev {
-                None => raw,
-                Some(prev) => prev + wrap_to_pi(raw - prev),
-            };
-            heading_prev = Some(heading);
-            out.push(CurveSample {
-                s_m: target,
-                x_m: p[0],
-                y_m: p[1],
-                heading_rad: heading,
-                curvature_per_m: (d[0] * dd[1] - d[1] * dd[0]) / (v2 * v2.sqrt()).max(1e-12),
-            });
+            (target, ti)
+        })
+    }
+
+    /// The sample at arc length `s_m` and parameter `t`, its heading
+    /// continued from the previous sample's.
+    fn sample_at(&self, s_m: f64, t: f64, heading_prev: &mut Option<f64>) -> CurveSample {
+        let (p, d, dd) = self.eval(t);
+        let v2 = d[0] * d[0] + d[1] * d[1];
+        let raw = d[1].atan2(d[0]);
+        let heading = match *heading_prev {
+            None => raw,
+            Some(prev) => prev + wrap_to_pi(raw - prev),
+        };
+        *heading_prev = Some(heading);
+        CurveSample {
+            s_m,
+            x_m: p[0],
+            y_m: p[1],
+            heading_rad: heading,
+            curvature_per_m: (d[0] * dd[1] - d[1] * dd[0]) / (v2 * v2.sqrt()).max(1e-12),
         }
-        out
+    }
+
+    /// The position at parameter `t`: the bits of [`FittedCurve::eval`]'s.
+    fn position(&self, t: f64) -> [f64; 2] {
+        let (x, y) = PeriodicSpline::values_pair(&self.x, &self.y, t);
+        [x, y]
     }
 }
 
@@ -850,11 +869,7 @@ impl Circuit {
         let b = self.point_unwrapped(k as i64 + 1);
         let lerp = |p: f64, q: f64| p + t * (q - p);
         CentrePoint {
-            s_m: if (0.0..self.length_m).contains(&s_m) {
-                s_m
-            } else {
-                s_m.rem_euclid(self.length_m)
-            },
+            s_m: rem_euclid_near(s_m, self.length_m),
             x_m: lerp(a.x_m, b.x_m),
             y_m: lerp(a.y_m, b.y_m),
             heading_rad: lerp(a.heading_rad, b.heading_rad),
@@ -1333,39 +1348,7 @@ impl ReferenceLine {
                     )
                 })
                 .collect(),
-            ReferenceLine::Curve { curve, .. } => {
-                let count = ((curve.length_m() / LINE_SAMPLE_M).round() as usize).max(8);
-                let samples = curve.resample(count);
-                let mut hint = circuit.nearest_index(samples[0].x_m, samples[0].y_m);
-                let mut placed: Vec<(CurveSample, f64, f64)> = samples
-                    .into_iter()
-                    .map(|c| {
-                        let (s, n) = circuit.project(c.x_m, c.y_m, &mut hint);
-                        (c, s, n)
-                    })
-                    .collect();
-                // Rotate so that the samples start at the start line, s increasing from 0.
-                let l = circuit.length_m();
-                let base = placed[0].1.div_euclid(l) * l;
-                for p in &mut placed {
-                    p.1 -= base;
-                }
-                let first = placed.iter().position(|p| p.1 >= l).unwrap_or(placed.len());
-                for p in &mut placed[first..] {
-                    p.1 -= l;
-                }
-                placed.rotate_left(first);
-                // Heading and arc length continuous across the seam of the rotation.
-                let length = curve.length_m();
-                let (h0, d0) = (placed[0].0.heading_rad, placed[0].0.s_m);
-                let mut prev_h = h0;
-                for p in &mut placed {
-                    p.0.heading_rad = prev_h + wrap_to_pi(p.0.heading_rad - prev_h);
-                    prev_h = p.0.heading_rad;
-                    p.0.s_m = (p.0.s_m - d0).rem_euclid(length);
-                }
-                placed
-            }
+            ReferenceLine::Curve { curve, .. } => Spots::of(curve, circuit).placed(curve),
         }
     }
 
@@ -1387,12 +1370,14 @@ impl ReferenceLine {
     /// [`ReferenceLine::kept_inside`] with the kept line's samples on the
     /// circuit ([`ReferenceLine::on_circuit`]), which it has found anyway.
     pub fn kept_inside_placed(&self, circuit: &Circuit, keep_m: f64) -> (ReferenceLine, Placed) {
-        let placed = self.on_circuit(circuit);
-        let ReferenceLine::Curve { name, .. } = self else {
-            return (self.clone(), placed);
+        let ReferenceLine::Curve { name, curve } = self else {
+            return (self.clone(), self.on_circuit(circuit));
         };
-        let clearance_of = |placed: &[(CurveSample, f64, f64)]| {
-            placed
+        // The refits are judged by their clearance alone: each line's
+        // headings and curvatures are evaluated only for the line kept.
+        let clearance_of = |spots: &Spots| {
+            spots
+                .samples
                 .iter()
                 .map(|&(_, s, n)| {
                     let q = circuit.point_at(s);
@@ -1400,16 +1385,18 @@ impl ReferenceLine {
                 })
                 .fold(f64::INFINITY, f64::min)
         };
-        let clearance = clearance_of(&placed);
+        let spots = Spots::of(curve, circuit);
+        let clearance = clearance_of(&spots);
         if clearance >= keep_m {
-            return (self.clone(), placed);
+            return (self.clone(), spots.placed(curve));
         }
         // Every metre of the line is enough for the refit.
         let stride = ((1.0 / LINE_SAMPLE_M).round() as usize).max(1);
         let mut target = keep_m;
-        let mut best = (self.clone(), Vec::new());
+        let mut best: Option<(FittedCurve, Spots)> = None;
         for _ in 0..5 {
-            let pts: Vec<[f64; 2]> = placed
+            let pts: Vec<[f64; 2]> = spots
+                .samples
                 .iter()
                 .step_by(stride)
                 .map(|&(_, s, n)| {
@@ -1426,28 +1413,118 @@ impl ReferenceLine {
                     [x, y]
                 })
                 .collect();
-            let Some(curve) =
+            let Some(refit) =
                 FittedCurve::fit(&pts, circuit.settings().smoothing.line_cutoff_wavelength_m)
             else {
                 break;
             };
-            let line = ReferenceLine::Curve {
-                name: name.clone(),
-                curve,
-            };
-            let line_placed = line.on_circuit(circuit);
-            let got = clearance_of(&line_placed);
-            best = (line, line_placed);
+            let refit_spots = Spots::of(&refit, circuit);
+            let got = clearance_of(&refit_spots);
+            best = Some((refit, refit_spots));
             if got >= keep_m - 0.01 {
                 break;
             }
             target += keep_m - got;
         }
-        if best.1.is_empty() {
+        match best {
+            Some((curve, spots)) => {
+                let placed = spots.placed(&curve);
+                let line = ReferenceLine::Curve {
+                    name: name.clone(),
+                    curve,
+                };
+                (line, placed)
+            }
             // Not one refit could be made: the line as it was.
-            return (self.clone(), placed);
+            None => (self.clone(), spots.placed(curve)),
         }
-        best
+    }
+}
+
+/// A fitted line's samples every ~[`LINE_SAMPLE_M`] of its length, placed on
+/// the circuit, before their headings and curvatures are evaluated: in the
+/// order and with the `(sample, s, n)` of [`ReferenceLine::on_circuit`],
+/// each sample's position and arc length already final.
+struct Spots {
+    samples: Placed,
+    /// The curve's parameter of each sample.
+    params: Vec<f64>,
+    /// The first sample's index before the rotation to the start line.
+    seam: usize,
+}
+
+impl Spots {
+    fn of(curve: &FittedCurve, circuit: &Circuit) -> Spots {
+        let count = ((curve.length_m() / LINE_SAMPLE_M).round() as usize).max(8);
+        let mut params = Vec::with_capacity(count);
+        let mut samples: Placed = Vec::with_capacity(count);
+        let mut hint = None;
+        for (s_line, t) in curve.sample_params(count) {
+            let [x, y] = curve.position(t);
+            let hint = hint.get_or_insert_with(|| circuit.nearest_index(x, y));
+            let (s, n) = circuit.project(x, y, hint);
+            let sample = CurveSample {
+                s_m: s_line,
+                x_m: x,
+                y_m: y,
+                heading_rad: 0.0,
+                curvature_per_m: 0.0,
+            };
+            samples.push((sample, s, n));
+            params.push(t);
+        }
+        // Rotate so that the samples start at the start line, s increasing from 0.
+        let l = circuit.length_m();
+        let base = samples[0].1.div_euclid(l) * l;
+        for p in &mut samples {
+            p.1 -= base;
+        }
+        let seam = samples
+            .iter()
+            .position(|p| p.1 >= l)
+            .unwrap_or(samples.len());
+        for p in &mut samples[seam..] {
+            p.1 -= l;
+        }
+        samples.rotate_left(seam);
+        params.rotate_left(seam);
+        // Arc length from the first sample after the rotation.
+        let length = curve.length_m();
+        let d0 = samples[0].0.s_m;
+        for p in &mut samples {
+            p.0.s_m = rem_euclid_near(p.0.s_m - d0, length);
+        }
+        Spots {
+            samples,
+            params,
+            seam,
+        }
+    }
+
+    /// The samples with their headings and curvatures: the heading continued
+    /// along the curve from its first sample, then across the seam of the
+    /// rotation from the first sample at the start line.
+    fn placed(self, curve: &FittedCurve) -> Placed {
+        let Spots {
+            mut samples,
+            params,
+            seam,
+        } = self;
+        let count = samples.len();
+        let mut heading_prev = None;
+        for k in 0..count {
+            // The k-th sample along the curve sits at i after the rotation.
+            let i = (k + count - seam) % count;
+            let full = curve.sample_at(0.0, params[i], &mut heading_prev);
+            samples[i].0.heading_rad = full.heading_rad;
+            samples[i].0.curvature_per_m = full.curvature_per_m;
+        }
+        let mut prev_h = samples[0].0.heading_rad;
+        for p in &mut samples {
+            p.0.heading_rad = prev_h + wrap_to_pi(p.0.heading_rad - prev_h);
+            prev_h = p.0.heading_rad;
+        }
+        samples
     }
 }
 

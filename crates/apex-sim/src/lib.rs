@@ -23,6 +23,7 @@
 
 pub mod circuit;
 pub mod closed_loop;
+mod cyclic_band;
 pub mod driver;
 pub mod envelope;
 mod lanes;
@@ -30,6 +31,7 @@ pub mod lap;
 pub mod line;
 pub mod model;
 pub mod params;
+mod periodic;
 pub mod qss;
 pub mod sim;
 pub mod spline;

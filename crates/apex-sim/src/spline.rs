@@ -20,13 +20,13 @@
 //! so the curvature of a fitted line is continuous.
 //!
 //! The normal equations are cyclic banded (seven diagonals and the corners
-//! that close the loop); they are solved by nalgebra-sparse's sparse
-//! Cholesky, whose fill stays O(M) for this pattern (the closing rows fill
-//! in, nothing else), so a 4 km lap of ~800 points fits in about a millisecond.
+//! that close the loop); they are solved by a Cholesky factor whose pattern
+//! is known in closed form ([`crate::cyclic_band`]: the closing rows fill in,
+//! nothing else), O(M) in time and memory.
 
+use crate::cyclic_band::CyclicBandCholesky;
+use crate::periodic::rem_euclid_near;
 use nalgebra::DVector;
-use nalgebra_sparse::factorization::CscCholesky;
-use nalgebra_sparse::CscMatrix;
 
 /// A periodic uniform cubic B-spline: `M` coefficients on knots `j h`,
 /// period `M h`.
@@ -50,19 +50,26 @@ fn cyclic(mut i: usize, m: usize) -> usize {
 /// of a knot interval, and of their first and second derivatives (per unit τ).
 #[inline]
 fn basis(tau: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
-    let t2 = tau * tau;
-    let t3 = t2 * tau;
     let u = 1.0 - tau;
     (
-        [
-            u * u * u / 6.0,
-            (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
-            (-3.0 * t3 + 3.0 * t2 + 3.0 * tau + 1.0) / 6.0,
-            t3 / 6.0,
-        ],
+        value_basis(tau),
         slope_basis(tau),
         [u, 3.0 * tau - 2.0, -3.0 * tau + 1.0, tau],
     )
+}
+
+/// The value weights of [`basis`] alone.
+#[inline]
+fn value_basis(tau: f64) -> [f64; 4] {
+    let t2 = tau * tau;
+    let t3 = t2 * tau;
+    let u = 1.0 - tau;
+    [
+        u * u * u / 6.0,
+        (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
+        (-3.0 * t3 + 3.0 * t2 + 3.0 * tau + 1.0) / 6.0,
+        t3 / 6.0,
+    ]
 }
 
 /// The first-derivative weights of [`basis`] alone (per unit τ).
@@ -96,7 +103,7 @@ pub struct PeriodicFit {
     knot_spacing: f64,
     /// Per data point: first coefficient index and the four basis weights.
     rows: Vec<(usize, [f64; 4])>,
-    cholesky: CscCholesky<f64>,
+    cholesky: CyclicBandCholesky,
 }
 
 impl PeriodicFit {
@@ -112,17 +119,12 @@ impl PeriodicFit {
         // The system is cyclic banded: entry (i, j) is non-zero only for
         // j − i ∈ {−3, …, 3} (mod m). It is summed into those diagonals —
         // `band[i][slot(i, j)]`, slot = (j − i + 3) mod m, one per column for
-        // m < 7 — and laid out column by column, with no triplets to sort.
-        let slots = m.min(7);
+        // m < 7.
         let slot = |i: usize, j: usize| cyclic(j + m + 3 - i, m);
         let mut band = vec![[0.0_f64; 7]; m];
         let mut rows = Vec::with_capacity(t.len());
         for &ti in t {
-            let u = if (0.0..period).contains(&ti) {
-                ti
-            } else {
-                ti.rem_euclid(period)
-            } / h;
+            let u = rem_euclid_near(ti, period) / h;
             // Truncation is the floor of u ≥ 0, without a call to `floor`.
             let k = (u as usize).min(m - 1);
             let (w, _, _) = basis(u - k as f64);
@@ -157,30 +159,8 @@ impl PeriodicFit {
                 }
             }
         }
-        // Column c holds rows c − 3 … c + 3 (mod m), in increasing order.
-        let mut col_offsets = Vec::with_capacity(m + 1);
-        let mut row_indices = Vec::with_capacity(slots * m);
-        let mut values = Vec::with_capacity(slots * m);
-        let mut column: Vec<(usize, f64)> = Vec::with_capacity(slots);
-        for c in 0..m {
-            col_offsets.push(row_indices.len());
-            column.clear();
-            column.extend((0..slots).map(|sl| {
-                let r = cyclic(c + m + sl - 3, m);
-                (r, band[r][slot(r, c)])
-            }));
-            // Only the columns whose rows wrap round the loop are out of order.
-            if c < 3 || c + 3 >= m {
-                column.sort_unstable_by_key(|e| e.0);
-            }
-            for &(r, v) in &column {
-                row_indices.push(r);
-                values.push(v);
-            }
-        }
-        col_offsets.push(row_indices.len());
-        let a = CscMatrix::try_from_csc_data(m, m, col_offsets, row_indices, values).ok()?;
-        let cholesky = CscCholesky::factor(&a).ok()?;
+        // Entry (z, k) of the symmetric system is band[z][slot(z, k)].
+        let cholesky = CyclicBandCholesky::factor(m, |z, k| band[z][slot(z, k)])?;
         Some(PeriodicFit {
             n_knots: m,
             knot_spacing: h,
@@ -192,15 +172,15 @@ impl PeriodicFit {
     /// The smoothing spline of values `y` (one per parameter given to [`PeriodicFit::new`]).
     pub fn fit(&self, y: &[f64]) -> PeriodicSpline {
         let m = self.n_knots;
-        let mut rhs = DVector::<f64>::zeros(m);
+        let mut coefficients = vec![0.0; m];
         for (&(first, w), &yi) in self.rows.iter().zip(y) {
             for (p, wp) in w.iter().enumerate() {
-                rhs[cyclic(first + p, m)] += wp * yi;
+                coefficients[cyclic(first + p, m)] += wp * yi;
             }
         }
-        let c = self.cholesky.solve(&rhs);
+        self.cholesky.solve_in_place(&mut coefficients);
         PeriodicSpline {
-            coefficients: c.iter().copied().collect(),
+            coefficients,
             knot_spacing: self.knot_spacing,
         }
     }
@@ -219,11 +199,7 @@ impl PeriodicSpline {
         let m = self.coefficients.len();
         let h = self.knot_spacing;
         let period = self.period();
-        let u = if (0.0..period).contains(&t) {
-            t / h
-        } else {
-            t.rem_euclid(period) / h
-        };
+        let u = rem_euclid_near(t, period) / h;
         let k = (u as usize).min(m - 1);
         (if k == 0 { m - 1 } else { k - 1 }, u - k as f64)
     }
@@ -273,6 +249,26 @@ impl PeriodicSpline {
             ddfy += ddw[p] * cy;
         }
         ((fx, dfx / h, ddfx / (h * h)), (fy, dfy / h, ddfy / (h * h)))
+    }
+
+    /// The values of two splines on the same knots (a curve's x and y) at
+    /// `t`: the same numbers, bit for bit, as [`Self::eval`] gives for each,
+    /// without the derivatives (a position is all a line's clearance needs).
+    #[inline]
+    pub fn values_pair(x: &PeriodicSpline, y: &PeriodicSpline, t: f64) -> (f64, f64) {
+        debug_assert!(
+            x.coefficients.len() == y.coefficients.len() && x.knot_spacing == y.knot_spacing
+        );
+        let m = x.coefficients.len();
+        let (first, tau) = x.locate(t);
+        let w = value_basis(tau);
+        let (mut fx, mut fy) = (0.0, 0.0);
+        for (p, wp) in w.iter().enumerate() {
+            let i = cyclic(first + p, m);
+            fx += wp * x.coefficients[i];
+            fy += wp * y.coefficients[i];
+        }
+        (fx, fy)
     }
 
     /// The first derivatives of two splines on the same knots (a curve's x
@@ -423,6 +419,11 @@ mod tests {
             assert_eq!(dx.to_bits(), sx.eval(at).1.to_bits(), "x at {at}");
             assert_eq!(dy.to_bits(), sy.eval(at).1.to_bits(), "y at {at}");
             let (px, py) = PeriodicSpline::eval_pair(&sx, &sy, at);
+            let (vx, vy) = PeriodicSpline::values_pair(&sx, &sy, at);
+            assert_eq!(
+                [vx.to_bits(), vy.to_bits()],
+                [px.0.to_bits(), py.0.to_bits()]
+            );
             let bits = |v: (f64, f64, f64)| [v.0.to_bits(), v.1.to_bits(), v.2.to_bits()];
             assert_eq!(bits(px), bits(sx.eval(at)), "x at {at}");
             assert_eq!(bits(py), bits(sy.eval(at)), "y at {at}");

@@ -15,6 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub(crate) use crate::periodic::wrap_to_pi;
 use crate::ParamError;
 
 /// Spacing of the centre-line table [m].
@@ -225,23 +226,6 @@ impl CentrePoint {
             self.x_m - n_m * self.heading_rad.sin(),
             self.y_m + n_m * self.heading_rad.cos(),
         )
-    }
-}
-
-/// An angle wrapped to (−π, π]: headings compared or made continuous.
-#[inline]
-pub(crate) fn wrap_to_pi(a: f64) -> f64 {
-    let shifted = a + std::f64::consts::PI;
-    // `rem_euclid` leaves [0, 2π) as it is: skip its `fmod` there.
-    let x = if (0.0..std::f64::consts::TAU).contains(&shifted) {
-        shifted
-    } else {
-        shifted.rem_euclid(std::f64::consts::TAU)
-    } - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI {
-        x + std::f64::consts::TAU
-    } else {
-        x
     }
 }
 
