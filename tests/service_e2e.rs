@@ -202,6 +202,37 @@ fn a_job_runs_to_completion_on_a_real_coordinator_and_worker() {
     assert!(header.starts_with("f1,f2,"), "{header}");
     assert!(header.contains("violation"), "{header}");
     assert!(csv.lines().count() >= 2, "{csv}");
+    // The same front as `apex optimize` with the same settings, in the same
+    // CSV to the character (the rows may come in another order).
+    let local = dir.path().join("local");
+    let o = Command::new(env!("CARGO_BIN_EXE_apex"))
+        .args([
+            "optimize",
+            "--problem",
+            "zdt1",
+            "--population",
+            "12",
+            "--generations",
+            "3",
+            "--seed",
+            "1",
+            "--out",
+            local.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let local_csv = std::fs::read_to_string(local.join("front.csv")).unwrap();
+    let sorted = |text: &str| {
+        let mut lines: Vec<String> = text.lines().skip(1).map(str::to_string).collect();
+        lines.sort();
+        (text.lines().next().map(str::to_string), lines)
+    };
+    assert_eq!(
+        sorted(&local_csv),
+        sorted(&csv),
+        "local:\n{local_csv}\njob:\n{csv}"
+    );
     let listed = ok(apex(
         &url,
         &submitter,

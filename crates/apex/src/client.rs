@@ -22,6 +22,7 @@ use serde::de::DeserializeOwned;
 use uuid::Uuid;
 
 use crate::cli_error::{CliError, CliResult, InputContext, RuntimeContext};
+use crate::output::FrontRow;
 
 /// Where the coordinator is and who we are.
 #[derive(Args, Clone)]
@@ -758,63 +759,24 @@ fn job_details(j: &JobView) -> String {
     out
 }
 
-/// CSV of a front: objectives (named as the front names them), metrics,
-/// `violation`, then one column per variable.
+/// CSV of a front ([`crate::output::front_csv`]).
 pub fn front_csv(front: &FrontView) -> String {
-    let mut header: Vec<String> = front.objective_names.clone();
-    header.extend(front.metric_names.iter().cloned());
-    header.push("violation".into());
-    let nvars = front.points.iter().map(|p| p.x.len()).max().unwrap_or(0);
-    for i in 0..nvars.max(front.variable_names.len()) {
-        header.push(
-            front
-                .variable_names
-                .get(i)
-                .cloned()
-                .unwrap_or_else(|| format!("x{}", i + 1)),
-        );
-    }
-    let mut out = header
+    let rows: Vec<FrontRow<'_>> = front
+        .points
         .iter()
-        .map(|h| csv_field(h))
-        .collect::<Vec<_>>()
-        .join(",");
-    out.push('\n');
-    for p in &front.points {
-        let mut row: Vec<String> = Vec::new();
-        let pad = |vals: &[f64], n: usize, row: &mut Vec<String>| {
-            for i in 0..n {
-                row.push(vals.get(i).map(|v| num(*v)).unwrap_or_default());
-            }
-        };
-        pad(&p.objectives, front.objective_names.len(), &mut row);
-        pad(&p.metrics, front.metric_names.len(), &mut row);
-        row.push(num(p.violation));
-        pad(&p.x, nvars.max(front.variable_names.len()), &mut row);
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
-}
-
-fn num(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v}")
-    } else if v.is_nan() {
-        "NaN".into()
-    } else if v > 0.0 {
-        "inf".into()
-    } else {
-        "-inf".into()
-    }
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
+        .map(|p| FrontRow {
+            objectives: &p.objectives,
+            metrics: &p.metrics,
+            violation: p.violation,
+            x: &p.x,
+        })
+        .collect();
+    crate::output::front_csv(
+        &front.objective_names,
+        &front.metric_names,
+        &front.variable_names,
+        &rows,
+    )
 }
 
 fn front_table(front: &FrontView) -> String {

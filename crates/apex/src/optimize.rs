@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli_error::{CliResult, InputContext, RuntimeContext};
-use crate::output::write;
+use crate::output::{write, FrontRow};
 use apex_figures as figures;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -294,23 +294,29 @@ pub fn run(args: OptimizeArgs) -> CliResult {
     Ok(())
 }
 
-/// The front as CSV: objectives, metrics, violation, then one column per variable.
+/// The front as CSV ([`crate::output::front_csv`], as `apex job front --csv`).
 fn front_csv(problem: &dyn Problem, front: &[Individual]) -> String {
     let spec = problem.spec();
-    let mut cols: Vec<String> = spec.objective_names.clone();
-    cols.extend(spec.metric_names.iter().cloned());
-    cols.push("violation".into());
-    cols.extend(spec.variables.iter().map(|v| v.name().to_string()));
-    let mut out = cols.join(",") + "\n";
-    for i in front {
-        let mut row: Vec<String> = i.objectives().iter().map(|v| format!("{v:.9}")).collect();
-        row.extend(i.evaluation.metrics.iter().map(|v| format!("{v:.6}")));
-        row.push(format!("{}", i.evaluation.violation));
-        row.extend(i.x.iter().map(|v| format!("{v:.6}")));
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
+    let variable_names: Vec<String> = spec
+        .variables
+        .iter()
+        .map(|v| v.name().to_string())
+        .collect();
+    let rows: Vec<FrontRow<'_>> = front
+        .iter()
+        .map(|i| FrontRow {
+            objectives: i.objectives(),
+            metrics: &i.evaluation.metrics,
+            violation: i.evaluation.violation,
+            x: &i.x,
+        })
+        .collect();
+    crate::output::front_csv(
+        &spec.objective_names,
+        &spec.metric_names,
+        &variable_names,
+        &rows,
+    )
 }
 
 /// The compromise O1: the front point closest to the utopia point once each
