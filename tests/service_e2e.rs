@@ -205,8 +205,10 @@ fn a_job_runs_to_completion_on_a_real_coordinator_and_worker() {
     // The same front as `apex optimize` with the same settings, in the same
     // CSV to the character (the rows may come in another order).
     let local = dir.path().join("local");
-    let o = Command::new(env!("CARGO_BIN_EXE_apex"))
-        .args([
+    ok(apex(
+        &url,
+        &submitter,
+        &[
             "optimize",
             "--problem",
             "zdt1",
@@ -218,10 +220,8 @@ fn a_job_runs_to_completion_on_a_real_coordinator_and_worker() {
             "1",
             "--out",
             local.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        ],
+    ));
     let local_csv = std::fs::read_to_string(local.join("front.csv")).unwrap();
     let sorted = |text: &str| {
         let mut lines: Vec<String> = text.lines().skip(1).map(str::to_string).collect();

@@ -593,19 +593,13 @@ impl FittedCurve {
     /// continued from the previous sample's.
     fn sample_at(&self, s_m: f64, t: f64, heading_prev: &mut Option<f64>) -> CurveSample {
         let (p, d, dd) = self.eval(t);
-        let v2 = d[0] * d[0] + d[1] * d[1];
-        let raw = d[1].atan2(d[0]);
-        let heading = match *heading_prev {
-            None => raw,
-            Some(prev) => prev + wrap_to_pi(raw - prev),
-        };
-        *heading_prev = Some(heading);
+        let (heading_rad, curvature_per_m) = turning(d, dd, heading_prev);
         CurveSample {
             s_m,
             x_m: p[0],
             y_m: p[1],
-            heading_rad: heading,
-            curvature_per_m: (d[0] * dd[1] - d[1] * dd[0]) / (v2 * v2.sqrt()).max(1e-12),
+            heading_rad,
+            curvature_per_m,
         }
     }
 
@@ -614,6 +608,20 @@ impl FittedCurve {
         let (x, y) = PeriodicSpline::values_pair(&self.x, &self.y, t);
         [x, y]
     }
+}
+
+/// Heading and curvature of a curve from its first and second derivatives,
+/// the heading continued from the previous one.
+fn turning(d: [f64; 2], dd: [f64; 2], heading_prev: &mut Option<f64>) -> (f64, f64) {
+    let v2 = d[0] * d[0] + d[1] * d[1];
+    let raw = d[1].atan2(d[0]);
+    let heading = match *heading_prev {
+        None => raw,
+        Some(prev) => prev + wrap_to_pi(raw - prev),
+    };
+    *heading_prev = Some(heading);
+    let curvature = (d[0] * dd[1] - d[1] * dd[0]) / (v2 * v2.sqrt()).max(1e-12);
+    (heading, curvature)
 }
 
 /// Total heading change over a closed run of samples (from the last back to the first).
@@ -1515,9 +1523,10 @@ impl Spots {
         for k in 0..count {
             // The k-th sample along the curve sits at i after the rotation.
             let i = (k + count - seam) % count;
-            let full = curve.sample_at(0.0, params[i], &mut heading_prev);
-            samples[i].0.heading_rad = full.heading_rad;
-            samples[i].0.curvature_per_m = full.curvature_per_m;
+            let (_, d, dd) = curve.eval(params[i]);
+            let (heading, curvature) = turning(d, dd, &mut heading_prev);
+            samples[i].0.heading_rad = heading;
+            samples[i].0.curvature_per_m = curvature;
         }
         let mut prev_h = samples[0].0.heading_rad;
         for p in &mut samples {

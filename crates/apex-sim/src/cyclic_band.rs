@@ -37,12 +37,6 @@ fn in_matrix(z: usize, k: usize, m: usize) -> bool {
     d <= 3 || m - d <= 3
 }
 
-/// Whether (z, k), z ≥ k, is in the pattern of L.
-#[inline]
-fn in_factor(z: usize, k: usize, m: usize) -> bool {
-    z - k <= 3 || z + 3 >= m
-}
-
 impl CyclicBandCholesky {
     /// Factors the `m × m` matrix whose structural entries (z, k), z ≥ k, are
     /// `entry(z, k)`. `None` if it is not positive definite.
@@ -67,12 +61,10 @@ impl CyclicBandCholesky {
                     x[z] = entry(z, k);
                 }
             }
-            // The columns j ≤ k whose pattern holds row k, ascending.
+            // The columns j ≤ k whose pattern holds row k, ascending: the
+            // band's, or every column for a closing row.
             let first_j = if k + 3 >= m { 0 } else { k.saturating_sub(3) };
             for j in first_j..=k {
-                if !in_factor(k, j, m) {
-                    continue;
-                }
                 let at = next[j];
                 let factor = -values[at];
                 next[j] += 1;

@@ -259,9 +259,20 @@ impl PeriodicSpline {
         debug_assert!(
             x.coefficients.len() == y.coefficients.len() && x.knot_spacing == y.knot_spacing
         );
-        let m = x.coefficients.len();
         let (first, tau) = x.locate(t);
-        let w = value_basis(tau);
+        Self::weighted_pair(x, y, first, &value_basis(tau))
+    }
+
+    /// Σ w_p c_{first+p} of both splines' coefficients, in the order
+    /// [`Self::eval`] sums them.
+    #[inline]
+    fn weighted_pair(
+        x: &PeriodicSpline,
+        y: &PeriodicSpline,
+        first: usize,
+        w: &[f64; 4],
+    ) -> (f64, f64) {
+        let m = x.coefficients.len();
         let (mut fx, mut fy) = (0.0, 0.0);
         for (p, wp) in w.iter().enumerate() {
             let i = cyclic(first + p, m);
@@ -280,15 +291,8 @@ impl PeriodicSpline {
         debug_assert!(
             x.coefficients.len() == y.coefficients.len() && x.knot_spacing == y.knot_spacing
         );
-        let m = x.coefficients.len();
         let (first, tau) = x.locate(t);
-        let dw = slope_basis(tau);
-        let (mut dx, mut dy) = (0.0, 0.0);
-        for (p, w) in dw.iter().enumerate() {
-            let i = cyclic(first + p, m);
-            dx += w * x.coefficients[i];
-            dy += w * y.coefficients[i];
-        }
+        let (dx, dy) = Self::weighted_pair(x, y, first, &slope_basis(tau));
         (dx / x.knot_spacing, dy / x.knot_spacing)
     }
 }
